@@ -1,0 +1,48 @@
+# Bootstrap, run and test. Nothing needs installing by hand: the first target
+# that needs Python creates .venv from requirements.lock.
+#
+#   make run [ARGS="..."]         run the experiments (python -m parallel_platform.experiments)
+#   make test [PYTEST_ARGS="..."] run the test suite
+#   make bench                    run every bench/*.py script in turn
+#   make clean                    remove .venv and build/test leftovers
+
+PYTHON = python3
+VENV = .venv
+VPY = $(VENV)/bin/python
+
+ARGS =
+PYTEST_ARGS =
+
+# ROS 2 DDS isolation. Tests always use LOCALHOST; `make run` defaults to it.
+# Override the domain from the environment or e.g. `make test ROS_DOMAIN_ID=42`.
+ROS_DOMAIN_ID ?= 77
+RUN_DISCOVERY_RANGE ?= LOCALHOST
+
+TEST_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_STATIC_PEERS= \
+	ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) PYTHONHASHSEED=0 MPLBACKEND=Agg
+RUN_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=$(RUN_DISCOVERY_RANGE) ROS_DOMAIN_ID=$(ROS_DOMAIN_ID)
+
+.PHONY: run test bench clean
+
+run: $(VENV)/.stamp
+	$(RUN_ENV) $(VPY) -m parallel_platform.experiments $(ARGS)
+
+test: $(VENV)/.stamp
+	$(TEST_ENV) $(VPY) -m pytest -q test $(PYTEST_ARGS)
+
+bench: $(VENV)/.stamp
+	@set -e; for f in bench/*.py; do \
+		[ -f "$$f" ] || continue; \
+		echo ">>> $$f"; \
+		$(TEST_ENV) PYTHONPATH="$$(pwd)$${PYTHONPATH:+:$$PYTHONPATH}" $(VPY) "$$f"; \
+	done
+
+$(VENV)/.stamp: requirements.lock
+	$(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --disable-pip-version-check --no-input --upgrade pip
+	$(VPY) -m pip install --quiet --disable-pip-version-check --no-input -r requirements.lock
+	touch $@
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache *.egg-info
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,58 @@
+"""Packaging for the `parallel_platform` ament_python package.
+
+Name, version, description, maintainer and license are read from package.xml,
+so setup.py and package.xml can never drift apart.
+"""
+
+from glob import glob
+import os
+import xml.etree.ElementTree as ET
+
+from setuptools import find_packages
+from setuptools import setup
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+_manifest = ET.parse(os.path.join(HERE, 'package.xml')).getroot()
+package_name = _manifest.findtext('name').strip()
+_maintainer = _manifest.find('maintainer')
+
+# Console scripts, installed to lib/<package_name>/ so `ros2 run` finds them.
+# One line per executable: 'name = module.path:function'.
+CONSOLE_SCRIPTS = [
+    'platform_experiments = parallel_platform.experiments:main',
+    'hinf_design = hinf_accel.cli:main',
+]
+
+
+def _files(pattern):
+    """Return the files (not folders) matching a glob relative to setup.py."""
+    return sorted(
+        path for path in glob(pattern, root_dir=HERE)
+        if os.path.isfile(os.path.join(HERE, path)))
+
+
+data_files = [
+    ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+    ('share/' + package_name, ['package.xml']),
+    ('share/' + package_name + '/config', _files('config/*.yaml')),
+]
+if os.path.isdir(os.path.join(HERE, 'launch')):
+    data_files.append(('share/' + package_name + '/launch', _files('launch/*')))
+
+setup(
+    name=package_name,
+    version=_manifest.findtext('version').strip(),
+    packages=find_packages(exclude=['test', 'test.*', 'bench', 'bench.*']),
+    data_files=data_files,
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer=_maintainer.text.strip(),
+    maintainer_email=_maintainer.get('email'),
+    description=' '.join(_manifest.findtext('description').split()),
+    license=_manifest.findtext('license').strip(),
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': CONSOLE_SCRIPTS,
+    },
+)

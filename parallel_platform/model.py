@@ -1,0 +1,340 @@
+"""Platform model of a 6-RUS rotary parallel platform, loaded from YAML."""
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+NUMBER_OF_LEGS = 6
+
+
+class ConfigError(ValueError):
+    """A configuration file is malformed; the message names the offending field."""
+
+
+@dataclass(frozen=True)
+class RigidBodyInertia:
+    """Mass properties of one rigid body.
+
+    Attributes
+    ----------
+    mass : float
+        Mass [kg].
+    center_of_mass : numpy.ndarray, shape (3,)
+        Centre of mass in the body frame [m].
+    rotational_inertia : numpy.ndarray, shape (3, 3)
+        Rotational inertia about the centre of mass, in body-frame axes [kg m^2].
+    """
+
+    mass: float
+    center_of_mass: np.ndarray
+    rotational_inertia: np.ndarray
+
+    def combined_with(self, other):
+        """Return the inertia of this body rigidly joined to ``other`` (same frame)."""
+        mass = self.mass + other.mass
+        com = (self.mass * self.center_of_mass + other.mass * other.center_of_mass) / mass
+        inertia = np.zeros((3, 3))
+        for body in (self, other):
+            offset = body.center_of_mass - com
+            inertia += body.rotational_inertia + body.mass * (
+                offset @ offset * np.eye(3) - np.outer(offset, offset))
+        return RigidBodyInertia(mass, com, inertia)
+
+
+@dataclass(frozen=True)
+class LegGeometry:
+    """Geometry of one R-U-S leg, in the base frame unless stated.
+
+    Attributes
+    ----------
+    pivot : numpy.ndarray, shape (3,)
+        Point on the actuator axis where the crank is mounted [m].
+    axis : numpy.ndarray, shape (3,)
+        Unit vector of the actuator axis; positive rotation is right-handed about it.
+    crank_zero_direction : numpy.ndarray, shape (3,)
+        Unit vector, perpendicular to ``axis``, along the crank at actuator angle zero.
+    endplate_joint : numpy.ndarray, shape (3,)
+        Centre of the spherical joint in the endplate frame [m].
+    """
+
+    pivot: np.ndarray
+    axis: np.ndarray
+    crank_zero_direction: np.ndarray
+    endplate_joint: np.ndarray
+
+    @property
+    def crank_quarter_direction(self):
+        """Unit vector along the crank at actuator angle +90 deg (``axis x zero``)."""
+        return np.cross(self.axis, self.crank_zero_direction)
+
+
+@dataclass(frozen=True)
+class ActuatorSpec:
+    """Rotary actuator (servo motor with gearbox), reflected to the crank side.
+
+    Attributes
+    ----------
+    torque_limit : float
+        Peak output torque [N m].
+    velocity_limit : float
+        Peak output speed [rad/s].
+    angle_limits : tuple of float
+        Lower and upper crank angle [rad].
+    rotor_inertia : float
+        Rotor and gearbox inertia reflected to the output shaft [kg m^2].
+    """
+
+    torque_limit: float
+    velocity_limit: float
+    angle_limits: tuple
+    rotor_inertia: float
+
+
+@dataclass(frozen=True)
+class PlatformModel:
+    """Rigid-body model of the whole platform.
+
+    Frames: the base frame is fixed to the floor, z up; the endplate frame is
+    fixed to the endplate with its origin at the centre of the spherical
+    joints. The crank frame has its origin on the actuator axis at ``pivot``,
+    x along the crank and z along the actuator axis. The rod frame has its
+    origin at the universal-joint centre and z along the rod towards the
+    spherical joint.
+
+    Attributes
+    ----------
+    legs : tuple of LegGeometry
+        The six legs, in joint order.
+    crank_length, rod_length : float
+        Actuator axis to universal joint, and universal to spherical joint [m].
+    crank, rod, endplate, payload : RigidBodyInertia
+        Mass properties in the crank, rod, endplate and endplate frame.
+    actuator : ActuatorSpec
+        The actuators (all six alike).
+    gravity : numpy.ndarray, shape (3,)
+        Gravitational acceleration in the base frame [m/s^2].
+    home_position : numpy.ndarray, shape (3,)
+        Endplate origin at home, base frame [m]; the home orientation is identity.
+    workspace_translation : float
+        Half range of surge, sway and heave about home that the design must reach [m].
+    workspace_rotation : float
+        Half range of roll, pitch and yaw about home that the design must reach [rad].
+    """
+
+    legs: tuple
+    crank_length: float
+    rod_length: float
+    crank: RigidBodyInertia
+    rod: RigidBodyInertia
+    endplate: RigidBodyInertia
+    payload: RigidBodyInertia
+    actuator: ActuatorSpec
+    gravity: np.ndarray
+    home_position: np.ndarray
+    workspace_translation: float
+    workspace_rotation: float
+
+    @property
+    def moving_platform(self):
+        """Endplate and payload together, in the endplate frame."""
+        return self.endplate.combined_with(self.payload)
+
+
+def _vector(node, field, length=3):
+    if not isinstance(node, (list, tuple)) or len(node) != length:
+        raise ConfigError(f'{field}: expected a list of {length} numbers, got {node!r}')
+    values = []
+    for k, item in enumerate(node):
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            raise ConfigError(f'{field}[{k}]: expected a number, got {item!r}')
+        if not math.isfinite(item):
+            raise ConfigError(f'{field}[{k}]: must be finite, got {item!r}')
+        values.append(float(item))
+    return np.array(values)
+
+
+def _number(mapping, key, field, minimum=None, strictly_positive=False):
+    if key not in mapping:
+        raise ConfigError(f'{field}.{key}: missing')
+    value = mapping[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f'{field}.{key}: expected a finite number, got {value!r}')
+    if strictly_positive and value <= 0.0:
+        raise ConfigError(f'{field}.{key}: must be > 0, got {value!r}')
+    if minimum is not None and value < minimum:
+        raise ConfigError(f'{field}.{key}: must be >= {minimum}, got {value!r}')
+    return float(value)
+
+
+def _section(mapping, key, field):
+    if not isinstance(mapping, dict) or key not in mapping:
+        raise ConfigError(f'{field}.{key}: missing')
+    node = mapping[key]
+    if not isinstance(node, dict):
+        raise ConfigError(f'{field}.{key}: expected a mapping, got {node!r}')
+    return node
+
+
+def _unit(vector, field):
+    norm = np.linalg.norm(vector)
+    if norm < 1e-9:
+        raise ConfigError(f'{field}: must not be the zero vector')
+    return vector / norm
+
+
+def _inertia(node, field):
+    mass = _number(node, 'mass', field, minimum=0.0)
+    com = _vector(node.get('center_of_mass'), f'{field}.center_of_mass')
+    moments = _vector(node.get('inertia'), f'{field}.inertia', length=6)
+    ixx, iyy, izz, ixy, ixz, iyz = moments
+    inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    eigenvalues = np.linalg.eigvalsh(inertia)
+    if eigenvalues.min() < -1e-12:
+        raise ConfigError(f'{field}.inertia: not positive semi-definite '
+                          f'(eigenvalues {eigenvalues.round(6).tolist()})')
+    principal = np.sort(eigenvalues)
+    if principal[0] + principal[1] < principal[2] - 1e-9:
+        raise ConfigError(f'{field}.inertia: violates the triangle inequality of a rigid body')
+    return RigidBodyInertia(mass, com, inertia)
+
+
+def platform_from_dict(document, source='platform'):
+    """Build a :class:`PlatformModel` from a parsed YAML document.
+
+    Parameters
+    ----------
+    document : dict
+        Parsed YAML with a top-level ``platform`` mapping.
+    source : str
+        Name used at the start of error messages.
+
+    Returns
+    -------
+    PlatformModel
+
+    Raises
+    ------
+    ConfigError
+        If a field is missing, of the wrong type, or physically invalid; the
+        message names the field, e.g. ``platform.legs[2].axis``.
+    """
+    if not isinstance(document, dict) or not isinstance(document.get('platform'), dict):
+        raise ConfigError(f'{source}: expected a top-level mapping "platform"')
+    root = document['platform']
+    field = 'platform'
+    legs_node = root.get('legs')
+    if not isinstance(legs_node, list) or len(legs_node) != NUMBER_OF_LEGS:
+        raise ConfigError(f'{field}.legs: expected a list of {NUMBER_OF_LEGS} legs, '
+                          f'got {legs_node!r:.80}')
+    legs = []
+    for index, leg_node in enumerate(legs_node):
+        leg_field = f'{field}.legs[{index}]'
+        if not isinstance(leg_node, dict):
+            raise ConfigError(f'{leg_field}: expected a mapping')
+        axis = _unit(_vector(leg_node.get('axis'), f'{leg_field}.axis'), f'{leg_field}.axis')
+        zero = _unit(_vector(leg_node.get('crank_zero_direction'),
+                             f'{leg_field}.crank_zero_direction'),
+                     f'{leg_field}.crank_zero_direction')
+        if abs(axis @ zero) > 1e-6:
+            raise ConfigError(f'{leg_field}.crank_zero_direction: must be perpendicular to '
+                              f'axis (dot product {axis @ zero:.3g})')
+        zero = _unit(zero - (axis @ zero) * axis, f'{leg_field}.crank_zero_direction')
+        legs.append(LegGeometry(
+            pivot=_vector(leg_node.get('pivot'), f'{leg_field}.pivot'),
+            axis=axis, crank_zero_direction=zero,
+            endplate_joint=_vector(leg_node.get('endplate_joint'),
+                                   f'{leg_field}.endplate_joint')))
+    crank_node = _section(root, 'crank', field)
+    rod_node = _section(root, 'rod', field)
+    actuator_node = _section(root, 'actuator', field)
+    workspace_node = _section(root, 'workspace', field)
+    angle_limits = _vector(actuator_node.get('angle_limits_deg'),
+                           f'{field}.actuator.angle_limits_deg', length=2)
+    if not angle_limits[0] < angle_limits[1]:
+        raise ConfigError(f'{field}.actuator.angle_limits_deg: lower must be below upper')
+    actuator = ActuatorSpec(
+        torque_limit=_number(actuator_node, 'torque_limit', f'{field}.actuator',
+                             strictly_positive=True),
+        velocity_limit=_number(actuator_node, 'velocity_limit', f'{field}.actuator',
+                               strictly_positive=True),
+        angle_limits=tuple(np.deg2rad(angle_limits)),
+        rotor_inertia=_number(actuator_node, 'rotor_inertia', f'{field}.actuator',
+                              minimum=0.0))
+    model = PlatformModel(
+        legs=tuple(legs),
+        crank_length=_number(crank_node, 'length', f'{field}.crank', strictly_positive=True),
+        rod_length=_number(rod_node, 'length', f'{field}.rod', strictly_positive=True),
+        crank=_inertia(crank_node, f'{field}.crank'),
+        rod=_inertia(rod_node, f'{field}.rod'),
+        endplate=_inertia(_section(root, 'endplate', field), f'{field}.endplate'),
+        payload=_inertia(_section(root, 'payload', field), f'{field}.payload'),
+        actuator=actuator,
+        gravity=_vector(root.get('gravity'), f'{field}.gravity'),
+        home_position=_vector(root.get('home_position'), f'{field}.home_position'),
+        workspace_translation=_number(workspace_node, 'translation', f'{field}.workspace',
+                                      minimum=0.0),
+        workspace_rotation=np.deg2rad(_number(workspace_node, 'rotation_deg',
+                                              f'{field}.workspace', minimum=0.0)))
+    if model.moving_platform.mass <= 0.0:
+        raise ConfigError(f'{field}.endplate.mass: endplate and payload must have mass')
+    _check_home_reachable(model)
+    return model
+
+
+def _check_home_reachable(model):
+    for index, leg in enumerate(model.legs):
+        joint = model.home_position + leg.endplate_joint
+        offset = joint - leg.pivot
+        radial = offset - (offset @ leg.axis) * leg.axis
+        reach = np.linalg.norm(radial)
+        # The universal joint circles the axis at crank_length; the rod must span the gap.
+        nearest = math.hypot(reach - model.crank_length, offset @ leg.axis)
+        farthest = math.hypot(reach + model.crank_length, offset @ leg.axis)
+        if not nearest < model.rod_length < farthest:
+            raise ConfigError(f'platform.legs[{index}]: home pose not reachable: rod length '
+                              f'{model.rod_length} m outside ({nearest:.3f}, {farthest:.3f}) m')
+
+
+def load_platform(path):
+    """Load a :class:`PlatformModel` from a YAML file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        File such as ``config/platform.yaml``.
+
+    Returns
+    -------
+    PlatformModel
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be parsed or a field is invalid (the message names it).
+    """
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ConfigError(f'{path}: cannot read platform file: {error}') from error
+    return platform_from_dict(document, source=str(path))
+
+
+def default_config_dir():
+    """Return the ``config/`` folder: installed share folder, else the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory('parallel_platform')) / 'config'
+        if share.is_dir():
+            return share
+    except Exception:  # noqa: BLE001 - not installed through colcon: use the source tree
+        pass
+    return Path(__file__).resolve().parent.parent / 'config'
+
+
+def load_default_platform():
+    """Load ``platform.yaml`` from :func:`default_config_dir`."""
+    return load_platform(default_config_dir() / 'platform.yaml')

@@ -11,7 +11,8 @@ import math
 import numpy as np
 
 from parallel_platform.dynamics import VirtualCutInverseDynamics
-from parallel_platform.kinematics import KinematicsError, PlatformKinematics, rotation_error
+from parallel_platform.kinematics import (KinematicsError, PlatformKinematics, rotation_error,
+                                          solve)
 
 
 class ReferenceRejected(ValueError):
@@ -190,7 +191,7 @@ class _ControllerBase:
         position, rotation, jacobian, _ = self.kinematics.forward_kinematics(
             angles, guess_position, guess_rotation)
         self.position, self.rotation = position, rotation
-        self.twist = np.linalg.solve(jacobian, velocities)
+        self.twist = solve(jacobian, velocities)
         return velocities
 
     def _limit(self, torques):

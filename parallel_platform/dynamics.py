@@ -12,7 +12,7 @@ import multiprocessing
 
 import numpy as np
 
-from parallel_platform.kinematics import PlatformKinematics
+from parallel_platform.kinematics import PlatformKinematics, solve
 from parallel_platform.leg_chain import LegChain
 
 ENDPLATE_LEG = 0
@@ -62,10 +62,15 @@ def combine_leg_results(leg_results, rotor_inertia):
     -------
     InverseDynamicsResult
     """
-    actuator_jacobian = np.array([leg.inverse_jacobian[0] for leg in leg_results])
-    generalized_force = sum(leg.inverse_jacobian.T @ leg.joint_torques for leg in leg_results)
-    actuator_accelerations = np.array([leg.joint_accelerations[0] for leg in leg_results])
-    torques = np.linalg.solve(actuator_jacobian.T, generalized_force)
+    count = len(leg_results)
+    actuator_jacobian = np.empty((count, 6))
+    actuator_accelerations = np.empty(count)
+    generalized_force = np.zeros(6)
+    for index, leg in enumerate(leg_results):
+        actuator_jacobian[index] = leg.inverse_jacobian[0]
+        actuator_accelerations[index] = leg.joint_accelerations[0]
+        generalized_force += leg.joint_torques @ leg.inverse_jacobian
+    torques = solve(actuator_jacobian.T, generalized_force)
     torques += rotor_inertia * actuator_accelerations
     return InverseDynamicsResult(torques, actuator_jacobian, actuator_accelerations,
                                  tuple(leg_results))

@@ -11,10 +11,32 @@ import math
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
+
+IDENTITY_6 = np.eye(6)
 
 
 class KinematicsError(RuntimeError):
     """A pose is outside the reachable workspace or forward kinematics did not converge."""
+
+
+def solve(matrix, right_hand_side):
+    """Solve ``matrix @ x = right_hand_side`` by LAPACK dgesv (far less overhead than numpy).
+
+    Raises
+    ------
+    KinematicsError
+        If the matrix is exactly singular.
+    """
+    _, _, solution, info = lapack.dgesv(matrix, right_hand_side)
+    if info != 0:
+        raise KinematicsError('singular configuration: Jacobian not invertible')
+    return solution
+
+
+def inverse(matrix):
+    """Inverse of a 6x6 matrix via :func:`solve`."""
+    return solve(matrix, IDENTITY_6)
 
 
 def skew(vector):
@@ -231,7 +253,7 @@ class PlatformKinematics:
                 return position, rotation, jacobian, iteration
             if iteration == max_iterations:
                 break
-            step = np.linalg.solve(jacobian, residual)
+            step = solve(jacobian, residual)
             position, rotation = retract(position, rotation, step)
         raise KinematicsError(
             f'forward kinematics did not converge in {max_iterations} iterations '
@@ -245,4 +267,4 @@ def _cross_rows(first, second):
 
 
 def _wrap(angle):
-    return math.atan2(math.sin(angle), math.cos(angle))
+    return math.remainder(angle, 2.0 * math.pi)

@@ -21,7 +21,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from parallel_platform.kinematics import KinematicsError
+from parallel_platform.kinematics import inverse, KinematicsError
 
 ENDPLATE_FRAME = 'endplate'
 LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -223,7 +223,7 @@ class LegChain:
         q = self.configuration(position, rotation)
         jacobian = pin.computeFrameJacobian(model, data, q, self.endplate_frame,
                                             LOCAL_WORLD_ALIGNED)
-        inverse_jacobian = np.linalg.inv(jacobian)
+        inverse_jacobian = inverse(jacobian)
         velocities = inverse_jacobian @ twist
         pin.forwardKinematics(model, data, q, velocities, self._zero_acceleration)
         drift = pin.getFrameClassicalAcceleration(model, data, self.endplate_frame,

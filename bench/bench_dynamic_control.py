@@ -61,9 +61,9 @@ def main(argv=None):
     controller.reset(angles[0], references[0].position, references[0].rotation)
     legs = controller.inverse_dynamics.leg_chains
 
-    timings = {name: [] for name in ('forward kinematics', 'inverse dynamics (1 leg)',
-                                      'inverse dynamics (6 legs)', 'torque transformation',
-                                      'whole cycle (controller.update)')}
+    names = ('forward kinematics', 'inverse dynamics (1 leg)', 'inverse dynamics (6 legs)',
+             'torque transformation', 'whole cycle (controller.update)')
+    timings = {name: [] for name in names}
     for reference, measured in zip(references, angles):
         _, cycle = timed(controller.update, measured, reference)
         timings['whole cycle (controller.update)'].append(cycle)

@@ -57,7 +57,10 @@ platform:
     center_of_mass: [0.0, 0.0, 0.45]
     inertia: [6.0, 6.0, 3.0, 0.0, 0.0, 0.0]
   actuator:              # servo + gearbox, at the crank shaft
-    torque_limit: 800.0        # N m (2 g heave at home needs 460 N m)
+    torque_limit: 1200.0       # N m (2 g heave at home needs 1101 N m)
     velocity_limit: 6.0        # rad/s
     angle_limits_deg: [-80.0, 80.0]
-    rotor_inertia: 0.4         # kg m^2, reflected through the gearbox
+    rotor_inertia: 20.0        # kg m^2, reflected through the gearbox (a 2e-3 kg m^2
+                               # rotor at 100:1). Twice the heave load per actuator: it
+                               # keeps dynamic control stable on a compliant gearbox
+                               # and the structure's vibration mostly off the encoder

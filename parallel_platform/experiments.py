@@ -1,0 +1,393 @@
+"""The seed's dynamic-control experiments (Figures 6 and 7) on the simulated platform.
+
+Run ``python -m parallel_platform.experiments [figure6|figure7|all] [--out DIR]``
+(``make run``). Each experiment writes a PNG and the command prints a
+metrics table.
+
+* Figure 6: heave reference +10 m/s^2 for 0.1 s then -10 m/s^2 for 0.1 s;
+  endplate height from forward kinematics of the encoder angles (as the seed
+  measured it) under plain PD position control and under dynamic control with
+  the same gains.
+* Figure 7: heave reference +5 m/s^2 for 0.2 s then -5 m/s^2 for 0.2 s;
+  endplate acceleration measured by the IMU under dynamic control, with the
+  vibration of the compliant transmission near the dominant mode and the lag.
+
+Both motions are centred on home (they start half their travel below it)
+so that they stay inside the +-0.15 m workspace.
+"""
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+import sys
+
+import numpy as np
+
+from parallel_platform.closed_loop import (build_controller, load_dynamic_control_config,
+                                           load_default_dynamic_control_config,
+                                           run_closed_loop, vertical_acceleration_steps)
+from parallel_platform.model import load_default_platform, load_platform
+from parallel_platform.simulator import (load_default_simulator_config, load_simulator_config,
+                                         PlatformSimulator)
+
+FIGURE6_LEVELS = (10.0, -10.0)      # m/s^2
+FIGURE6_DURATIONS = (0.1, 0.1)      # s
+FIGURE7_LEVELS = (5.0, -5.0)
+FIGURE7_DURATIONS = (0.2, 0.2)
+REST_BEFORE = 0.3                   # s at rest under control before the first step
+REST_AFTER = 0.5                    # s holding after the last step
+SPECTRUM_BAND = (30.0, 1000.0)      # rad/s searched for the vibration peak
+MAX_LAG = 0.3                       # s, largest lag searched
+
+
+# -- metrics ---------------------------------------------------------------------------------
+
+
+def best_lag(signal, reference, period, max_lag=MAX_LAG):
+    """Delay of ``signal`` behind ``reference`` that best aligns them [s].
+
+    The shift ``s >= 0`` minimising ``sum (signal(t + s) - reference(t))^2``
+    over the overlap, refined between samples by a parabola through the
+    three best shifts.
+
+    Parameters
+    ----------
+    signal, reference : numpy.ndarray, shape (n,)
+        Same sampling.
+    period : float
+        Sample period [s].
+    max_lag : float
+        Largest shift tried [s].
+    """
+    signal = np.asarray(signal, dtype=float)
+    reference = np.asarray(reference, dtype=float)
+    shifts = np.arange(0, min(int(max_lag / period), len(signal) // 2))
+    cost = np.array([np.mean((signal[shift:] - reference[:len(reference) - shift]) ** 2)
+                     for shift in shifts])
+    best = int(np.argmin(cost))
+    offset = 0.0
+    if 0 < best < len(cost) - 1:
+        left, middle, right = cost[best - 1:best + 2]
+        curvature = left - 2.0 * middle + right
+        if curvature > 0.0:
+            offset = 0.5 * (left - right) / curvature
+    return (best + offset) * period
+
+
+def spectral_peak(signal, period, band=SPECTRUM_BAND, padding=16, window=True):
+    """Frequency of the largest spectral peak of ``signal`` inside ``band`` [rad/s].
+
+    Mean removed, Hann window (unless ``window`` is False: for a transient
+    that starts at the first sample and dies out by itself), zero-padded to
+    ``padding`` times its length (interpolates the peak between the bins of
+    the record length).
+
+    Returns
+    -------
+    peak : float
+        [rad/s].
+    frequencies, magnitude : numpy.ndarray
+        The one-sided spectrum [rad/s] and its magnitude (units of ``signal`` times s).
+    """
+    signal = np.asarray(signal, dtype=float)
+    signal = signal - signal.mean()
+    if window:
+        signal = signal * np.hanning(len(signal))
+    size = padding * len(signal)
+    magnitude = np.abs(np.fft.rfft(signal, size)) * period
+    frequencies = 2.0 * np.pi * np.fft.rfftfreq(size, period)
+    inside = (frequencies >= band[0]) & (frequencies <= band[1])
+    peak = frequencies[inside][np.argmax(magnitude[inside])]
+    return float(peak), frequencies, magnitude
+
+
+def position_metrics(record, start_index):
+    """Heave tracking metrics of a Figure 6 run (FK height, as the seed measured).
+
+    Returns
+    -------
+    dict
+        ``peak_error`` [m] (FK height minus reference, from the first step
+        on), ``lag`` [s] (:func:`best_lag`), ``overshoot`` [fraction of the
+        travel] above the final reference, ``true_peak_error`` [m] (true pose).
+    """
+    reference = record.reference_position[start_index:, 2]
+    measured = record.fk_position[start_index:, 2]
+    true = record.true_position[start_index:, 2]
+    period = float(record.time[1] - record.time[0])
+    travel = reference[-1] - reference[0]
+    return {
+        'peak_error': float(np.max(np.abs(measured - reference))),
+        'true_peak_error': float(np.max(np.abs(true - reference))),
+        'lag': best_lag(measured - reference[0], reference - reference[0], period),
+        'overshoot': float(max(0.0, (np.max(measured) - reference[-1]) / travel)),
+    }
+
+
+def acceleration_metrics(record, simulator_config, gravity, start_index, dominant_frequency):
+    """Heave acceleration metrics of a Figure 7 run (IMU, gravity removed with FK orientation).
+
+    The vibration frequency is the spectral peak of the time derivative of the
+    error ``IMU - reference`` over the free ringing after the last reference
+    step (to the end of the record). For a step of height ``A`` that
+    derivative is ``A (G - 1)`` in the frequency domain, ``G`` the closed loop
+    from reference to measured acceleration: flat where ``G`` is 1 or 0 and
+    peaked at the resonance. Earlier steps are left out because steps 0.2 s
+    apart would imprint a comb of period 2 pi / 0.2 s = 31 rad/s on the spectrum.
+
+    Returns
+    -------
+    dict
+        ``rms_error`` and ``peak_error`` [m/s^2] of the IMU heave acceleration
+        against the reference from the first step on, ``lag`` [s],
+        ``spectral_peak`` [rad/s], ``dominant_mode`` [rad/s] of the linearised
+        simulator, ``spectrum`` (frequencies [rad/s], magnitude).
+    """
+    measured = record.imu_acceleration(simulator_config, gravity)[start_index:, 2]
+    reference = record.reference_acceleration[start_index:, 2]
+    period = float(record.time[1] - record.time[0])
+    error = measured - reference
+    last_step = int(np.flatnonzero(np.diff(reference))[-1]) + 1
+    ringing = np.gradient(error, period)[max(0, last_step - 2):]
+    peak, frequencies, magnitude = spectral_peak(ringing, period, window=False)
+    return {
+        'rms_error': float(np.sqrt(np.mean(error ** 2))),
+        'peak_error': float(np.max(np.abs(error))),
+        'lag': best_lag(measured, reference, period),
+        'spectral_peak': peak,
+        'dominant_mode': dominant_frequency,
+        'spectrum': (frequencies, magnitude),
+    }
+
+
+# -- experiments -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ExperimentSetup:
+    """What every experiment runs on.
+
+    Attributes
+    ----------
+    platform : parallel_platform.model.PlatformModel
+    simulator_config : parallel_platform.simulator.SimulatorConfig
+    control_config : parallel_platform.closed_loop.DynamicControlConfig
+    """
+
+    platform: object
+    simulator_config: object
+    control_config: object
+
+    @classmethod
+    def default(cls):
+        """The YAML files in ``config/``."""
+        return cls(load_default_platform(), load_default_simulator_config(),
+                   load_default_dynamic_control_config())
+
+
+@dataclass(frozen=True)
+class Figure6Result:
+    """Records and metrics of the Figure 6 experiment (keys ``'pd'`` and ``'dynamic'``)."""
+
+    records: dict
+    metrics: dict
+    start_index: int
+
+
+@dataclass(frozen=True)
+class Figure7Result:
+    """Record and metrics of the Figure 7 experiment.
+
+    ``imu_acceleration`` is the IMU-measured linear acceleration in the base
+    frame with gravity removed, shape (n, 3) [m/s^2].
+    """
+
+    record: object
+    metrics: dict
+    start_index: int
+    dominant_mode: object
+    imu_acceleration: np.ndarray
+
+
+def _centred_start(platform, levels, durations):
+    """Start below home by half the travel of the acceleration steps."""
+    velocity, height = 0.0, 0.0
+    for level, duration in zip(levels, durations):
+        height += velocity * duration + 0.5 * level * duration ** 2
+        velocity += level * duration
+    return platform.home_position - np.array([0.0, 0.0, 0.5 * height])
+
+
+def run_step_experiment(setup, levels, durations, kind):
+    """One heave acceleration-step run from rest; returns (record, start index, simulator)."""
+    rate = setup.control_config.rate
+    start = _centred_start(setup.platform, levels, durations)
+    reference = vertical_acceleration_steps(levels, durations, rate, start,
+                                            rest_before=REST_BEFORE, rest_after=REST_AFTER)
+    simulator = PlatformSimulator(setup.platform, setup.simulator_config, position=start)
+    controller = build_controller(setup.platform, setup.control_config, kind)
+    record = run_closed_loop(simulator, controller, reference)
+    return record, int(round(REST_BEFORE * rate)), simulator
+
+
+def figure6(setup):
+    """Seed Figure 6: PD position control against dynamic control, same gains."""
+    records, metrics = {}, {}
+    for kind in ('pd', 'dynamic'):
+        record, start_index, _ = run_step_experiment(setup, FIGURE6_LEVELS,
+                                                     FIGURE6_DURATIONS, kind)
+        records[kind] = record
+        metrics[kind] = position_metrics(record, start_index)
+    return Figure6Result(records, metrics, start_index)
+
+
+def figure7(setup):
+    """Seed Figure 7: IMU acceleration under dynamic control."""
+    record, start_index, simulator = run_step_experiment(setup, FIGURE7_LEVELS,
+                                                         FIGURE7_DURATIONS, 'dynamic')
+    mode = simulator.dominant_mode() if simulator.compliant else None
+    metrics = acceleration_metrics(record, setup.simulator_config, setup.platform.gravity,
+                                   start_index, mode.frequency if mode else float('nan'))
+    return Figure7Result(record, metrics, start_index, mode,
+                         record.imu_acceleration(setup.simulator_config, setup.platform.gravity))
+
+
+# -- plots and table -------------------------------------------------------------------------
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def plot_figure6(result, path):
+    """Endplate height (FK) against time for the reference, PD and dynamic control."""
+    plt = _pyplot()
+    figure, axis = plt.subplots(figsize=(7.0, 4.5))
+    start = result.start_index
+    pd_record = result.records['pd']
+    time = pd_record.time[start:] - pd_record.time[start]
+    base = pd_record.reference_position[start, 2]
+    axis.plot(time, 1e3 * (pd_record.reference_position[start:, 2] - base), 'k--',
+              label='reference')
+    for kind, label in (('pd', 'PD position control'), ('dynamic', 'dynamic control')):
+        record = result.records[kind]
+        metrics = result.metrics[kind]
+        axis.plot(time, 1e3 * (record.fk_position[start:, 2] - base),
+                  label=f'{label} (peak error {1e3 * metrics["peak_error"]:.1f} mm, '
+                        f'lag {1e3 * metrics["lag"]:.0f} ms)')
+    axis.set_xlabel('time [s]')
+    axis.set_ylabel('endplate height (forward kinematics) [mm]')
+    axis.set_title('Figure 6: vertical motion, +-10 m/s^2 for 0.1 s each')
+    axis.grid(True, alpha=0.3)
+    axis.legend(loc='lower right')
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_figure7(result, path):
+    """IMU heave acceleration against the reference, and the spectrum of its error rate."""
+    plt = _pyplot()
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(7.0, 7.0))
+    start = result.start_index
+    record = result.record
+    time = record.time[start:] - record.time[start]
+    metrics = result.metrics
+    top.plot(time, record.reference_acceleration[start:, 2], 'k--', label='reference')
+    top.plot(time, result.imu_acceleration[start:, 2],
+             label='IMU (gravity removed with the FK orientation)')
+    top.set_xlabel('time [s]')
+    top.set_ylabel('heave acceleration [m/s^2]')
+    top.set_title('Figure 7: acceleration measured on the endplate, dynamic control')
+    top.grid(True, alpha=0.3)
+    top.legend(loc='upper right')
+    frequencies, magnitude = metrics['spectrum']
+    shown = (frequencies > 5.0) & (frequencies < 1500.0)
+    bottom.semilogx(frequencies[shown], magnitude[shown])
+    bottom.axvline(metrics['spectral_peak'], color='C1',
+                   label=f'peak {metrics["spectral_peak"]:.0f} rad/s')
+    if np.isfinite(metrics['dominant_mode']):
+        bottom.axvline(metrics['dominant_mode'], color='C2', linestyle=':',
+                       label=f'dominant mode {metrics["dominant_mode"]:.0f} rad/s')
+    bottom.set_xlabel('frequency [rad/s]')
+    bottom.set_ylabel('|FFT| of d/dt (IMU - ref.) after the last step')
+    bottom.grid(True, which='both', alpha=0.3)
+    bottom.legend(loc='upper right')
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def metrics_table(figure6_result=None, figure7_result=None):
+    """The metrics as a plain-text table (one row per run)."""
+    header = (f'{"experiment":<10} {"controller":<10} {"peak pos err":>13} {"lag":>8} '
+              f'{"overshoot":>10} {"acc RMS err":>12} {"vib. peak":>10} {"mode":>8}')
+    lines = [header, '-' * len(header)]
+    if figure6_result is not None:
+        for kind in ('pd', 'dynamic'):
+            metrics = figure6_result.metrics[kind]
+            lines.append(f'{"figure 6":<10} {kind:<10} {1e3 * metrics["peak_error"]:>10.2f} mm '
+                         f'{1e3 * metrics["lag"]:>5.1f} ms {100 * metrics["overshoot"]:>8.1f} % '
+                         f'{"-":>12} {"-":>10} {"-":>8}')
+        ratio = (figure6_result.metrics['pd']['peak_error']
+                 / figure6_result.metrics['dynamic']['peak_error'])
+        lines.append(f'{"":<10} PD / dynamic peak position error: {ratio:.1f}x')
+    if figure7_result is not None:
+        metrics = figure7_result.metrics
+        lines.append(f'{"figure 7":<10} {"dynamic":<10} {"-":>13} '
+                     f'{1e3 * metrics["lag"]:>5.1f} ms {"-":>10} '
+                     f'{metrics["rms_error"]:>6.2f} m/s^2 {metrics["spectral_peak"]:>4.0f} rad/s '
+                     f'{metrics["dominant_mode"]:>4.0f} rad/s')
+    return '\n'.join(lines)
+
+
+# -- command line ----------------------------------------------------------------------------
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog='platform_experiments',
+        description="Reproduce the seed's dynamic-control experiments (Figures 6 and 7) on "
+                    'the simulated platform; writes PNGs and prints a metrics table.')
+    parser.add_argument('experiment', nargs='?', default='all',
+                        choices=('figure6', 'figure7', 'all'),
+                        help='which experiment to run (default: all)')
+    parser.add_argument('--out', default='out', type=Path,
+                        help='folder for the PNG plots (default: out/)')
+    parser.add_argument('--platform', type=Path, help='platform YAML (default: config/)')
+    parser.add_argument('--simulator', type=Path, help='simulator YAML (default: config/)')
+    parser.add_argument('--control', type=Path, help='dynamic control YAML (default: config/)')
+    return parser
+
+
+def main(argv=None):
+    """Command-line entry point (``platform_experiments``, ``make run``)."""
+    arguments = _parser().parse_args(argv)
+    setup = ExperimentSetup(
+        load_platform(arguments.platform) if arguments.platform else load_default_platform(),
+        (load_simulator_config(arguments.simulator) if arguments.simulator
+         else load_default_simulator_config()),
+        (load_dynamic_control_config(arguments.control) if arguments.control
+         else load_default_dynamic_control_config()))
+    arguments.out.mkdir(parents=True, exist_ok=True)
+    figure6_result = figure7_result = None
+    if arguments.experiment in ('figure6', 'all'):
+        figure6_result = figure6(setup)
+        path = arguments.out / 'figure6_vertical_position.png'
+        plot_figure6(figure6_result, path)
+        print(f'wrote {path}')
+    if arguments.experiment in ('figure7', 'all'):
+        figure7_result = figure7(setup)
+        path = arguments.out / 'figure7_endplate_acceleration.png'
+        plot_figure7(figure7_result, path)
+        print(f'wrote {path}')
+    print(metrics_table(figure6_result, figure7_result))
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == '__main__':
+    main()

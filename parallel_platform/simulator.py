@@ -1,0 +1,1011 @@
+"""Simulated flexible platform: closed-chain rigid dynamics plus what the rigid model misses.
+
+The rigid core is :class:`parallel_platform.closed_chain.ClosedChainPlatform`'s
+tree (free-flying endplate, six crank-universal-rod legs) closed by eighteen
+point constraints and solved by Pinocchio's ``constraintDynamics`` (its own
+Cholesky of the constrained system, not the controller's per-leg chains nor
+the closed-chain module's own KKT solve). On top of it:
+
+* a compliant transmission per actuator: a motor (inertia ``J_m``, the
+  reflected rotor) driving the crank through a torsional spring-damper
+  ``k (phi - theta) + c (phi_dot - theta_dot)``; the encoder reads the motor
+  angle ``phi``. The structure vibrates on the springs and the motors, twice
+  as heavy as the heave load they drive, move about half as much, so the
+  encoder sees only part of the vibration (seed, section 3.6.2). Disabled,
+  the transmission is rigid: the rotor inertia sits on the crank (as
+  armature) and the encoder reads ``theta``;
+* Coulomb and viscous friction at the motors (or cranks), the universal joints
+  and the spherical joints (on the rod-to-endplate relative angular velocity);
+* motor torque limits, an actuation delay, encoder quantisation;
+* an IMU on the endplate: specific force ``R_s^T (a_s - g)`` and angular
+  velocity ``R_s^T w`` in the sensor frame, with noise and bias, at its own rate.
+
+Stiffness. With ``transmission.target_mode_frequency`` one stiffness for all
+six transmissions is solved at construction so that the dominant mode of the
+simulator linearised at home sits at the target: the transmission mode (one
+that winds the springs up) with the largest heave participation, motors at
+constant torque. The frequency goes as ``sqrt(k)``, so ``k <- k (target /
+omega)^2`` converges in two or three linearisations (about 0.1 s). The
+damping is ``c = 2 zeta k / target``.
+
+Integration: fixed-step semi-implicit (symplectic) Euler at ``rate``: the
+accelerations at ``(q_k, v_k)`` update the velocities, the new velocities
+update the positions on the configuration manifold (``pinocchio.integrate``).
+Motor friction is taken linearly implicit (its smoothed Coulomb slope would
+otherwise bound the step). Constraint drift is held down by Baumgarte terms in
+the constraint acceleration (see :class:`SimulatorConfig` for the choice of
+gains) and, should the position error still exceed ``projection_tolerance``
+at a check (every :data:`CONSTRAINT_CHECK_INTERVAL` steps), by projecting the
+legs back onto the constraints (Newton on the leg joints at fixed endplate
+pose, leg rates from the endplate twist). The largest violation seen is reported.
+
+Coulomb friction is smoothed as ``F tanh(w / w_s)`` with ``w_s`` the
+``smoothing_velocity`` (a joint below ``w_s`` creeps instead of sticking).
+"""
+
+from collections import deque
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import yaml
+
+from parallel_platform.closed_chain import ClosedChainPlatform, LEG_DOF
+from parallel_platform.config_fields import FieldReader
+from parallel_platform.dynamics import build_leg_chains
+from parallel_platform.kinematics import retract
+from parallel_platform.model import ConfigError, default_config_dir
+
+HEAVE = 2
+# Steps between constraint checks (one check costs about a third of a step).
+CONSTRAINT_CHECK_INTERVAL = 10
+
+
+# -- configuration ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TransmissionConfig:
+    """Compliant transmission between each motor and its crank.
+
+    Attributes
+    ----------
+    enabled : bool
+        False: rigid transmission (rotor inertia on the crank, encoder on the crank).
+    motor_inertia : float or None
+        Motor-side inertia at the crank shaft [kg m^2]; None takes the
+        platform's ``actuator.rotor_inertia`` (what the controller's model assumes).
+    target_mode_frequency : float or None
+        Undamped natural frequency [rad/s] of the dominant (heave) mode of the
+        linearised simulator at home; the stiffness is solved for it. None uses
+        ``stiffness``.
+    stiffness : float or None
+        Torsional stiffness [N m/rad], used when ``target_mode_frequency`` is None.
+    damping_ratio : float
+        Damping of the transmission as a fraction of critical for the dominant
+        mode: ``c = 2 zeta k / omega`` [-].
+    """
+
+    enabled: bool = True
+    motor_inertia: float = None
+    target_mode_frequency: float = 100.0
+    stiffness: float = None
+    damping_ratio: float = 0.05
+
+
+@dataclass(frozen=True)
+class JointFriction:
+    """Coulomb and viscous friction of one kind of joint.
+
+    Attributes
+    ----------
+    coulomb : float
+        Coulomb torque [N m].
+    viscous : float
+        Viscous coefficient [N m s/rad].
+    """
+
+    coulomb: float = 0.0
+    viscous: float = 0.0
+
+
+@dataclass(frozen=True)
+class FrictionConfig:
+    """Joint friction; ``actuator`` acts on the motor (or the crank if the transmission is rigid).
+
+    Attributes
+    ----------
+    enabled : bool
+    smoothing_velocity : float
+        ``w_s`` of ``F tanh(w / w_s)`` [rad/s].
+    actuator, universal, spherical : JointFriction
+        Per motor, per universal-joint axis, per spherical joint (on the
+        magnitude of the relative angular velocity).
+    """
+
+    enabled: bool = True
+    smoothing_velocity: float = 0.02
+    actuator: JointFriction = JointFriction()
+    universal: JointFriction = JointFriction()
+    spherical: JointFriction = JointFriction()
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    """IMU on the endplate.
+
+    Attributes
+    ----------
+    rate : float
+        Sample rate [Hz]; the simulator rate must be a multiple of it.
+    mounting_position : numpy.ndarray, shape (3,)
+        Sensor origin in the endplate frame [m].
+    mounting_rotation : numpy.ndarray, shape (3, 3)
+        Sensor axes in the endplate frame (sensor to endplate).
+    noise_enabled : bool
+    accelerometer_noise : float
+        Standard deviation per sample and axis [m/s^2].
+    gyroscope_noise : float
+        Standard deviation per sample and axis [rad/s].
+    bias_enabled : bool
+    accelerometer_bias, gyroscope_bias : numpy.ndarray, shape (3,)
+        Constant biases in the sensor frame [m/s^2, rad/s].
+    """
+
+    rate: float = 1000.0
+    mounting_position: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    mounting_rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    noise_enabled: bool = True
+    accelerometer_noise: float = 0.0
+    gyroscope_noise: float = 0.0
+    bias_enabled: bool = True
+    accelerometer_bias: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    gyroscope_bias: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    """Everything the simulator adds to the platform model (``config/simulator.yaml``).
+
+    Attributes
+    ----------
+    rate : float
+        Integration rate [Hz].
+    seed : int
+        Seed of the noise generator.
+    transmission : TransmissionConfig
+    friction : FrictionConfig
+    torque_limit_enabled : bool
+        Clip motor torques at the platform's ``actuator.torque_limit``.
+    delay_enabled : bool
+    delay : float
+        Actuation delay [s]: a command given at ``t`` acts from ``t + delay``;
+        a multiple of the integration step.
+    encoder_quantisation_enabled : bool
+    encoder_counts_per_revolution : int
+        Counts per revolution of the crank shaft (after the gearbox).
+    imu : ImuConfig
+    baumgarte_alpha, baumgarte_beta : float
+        Constraint stabilisation ``ddphi + 2 alpha dphi + beta^2 phi = 0`` [1/s].
+        With semi-implicit Euler the steady error is about ``alpha dt gamma /
+        beta^2`` for a constraint acceleration drift ``gamma``, and the discrete
+        error dynamics are stable for ``2 alpha dt + (beta dt)^2 < 4``.
+    projection_tolerance : float
+        Constraint violation above which the state is projected [m].
+    """
+
+    rate: float = 2000.0
+    seed: int = 0
+    transmission: TransmissionConfig = TransmissionConfig()
+    friction: FrictionConfig = FrictionConfig()
+    torque_limit_enabled: bool = True
+    delay_enabled: bool = True
+    delay: float = 0.001
+    encoder_quantisation_enabled: bool = True
+    encoder_counts_per_revolution: int = 2 ** 22
+    imu: ImuConfig = ImuConfig()
+    baumgarte_alpha: float = 100.0
+    baumgarte_beta: float = 1500.0
+    projection_tolerance: float = 1e-7
+
+    def ideal(self):
+        """This configuration with everything the rigid model does not know switched off.
+
+        Rigid transmission, no friction, no torque limit, no delay, no encoder
+        quantisation, no IMU noise or bias: the plant the dynamic controller assumes.
+        """
+        return dataclasses.replace(
+            self, transmission=dataclasses.replace(self.transmission, enabled=False),
+            friction=dataclasses.replace(self.friction, enabled=False),
+            torque_limit_enabled=False, delay_enabled=False,
+            encoder_quantisation_enabled=False,
+            imu=dataclasses.replace(self.imu, noise_enabled=False, bias_enabled=False))
+
+
+def _friction(reader):
+    reader.reject_unknown({'coulomb', 'viscous'})
+    return JointFriction(reader.number('coulomb', minimum=0.0),
+                         reader.number('viscous', minimum=0.0))
+
+
+def simulator_config_from_dict(document, source='simulator'):
+    """Build a :class:`SimulatorConfig` from a parsed YAML document.
+
+    Parameters
+    ----------
+    document : dict
+        Parsed YAML with a top-level ``simulator`` mapping (see ``config/simulator.yaml``).
+    source : str
+        Name used in the error for a missing top-level mapping.
+
+    Returns
+    -------
+    SimulatorConfig
+
+    Raises
+    ------
+    parallel_platform.model.ConfigError
+        If a field is missing, unknown, of the wrong type or out of range; the
+        message names it, e.g. ``simulator.friction.actuator.coulomb``.
+    """
+    if not isinstance(document, dict) or not isinstance(document.get('simulator'), dict):
+        raise ConfigError(f'{source}: expected a top-level mapping "simulator"')
+    root = FieldReader(document['simulator'], 'simulator')
+    root.reject_unknown({'rate', 'seed', 'transmission', 'friction', 'torque_limit',
+                         'actuation_delay', 'encoder', 'imu', 'constraints'})
+    rate = root.number('rate', strictly_positive=True)
+
+    node = root.section('transmission')
+    node.reject_unknown({'enabled', 'motor_inertia', 'target_mode_frequency', 'stiffness',
+                         'damping_ratio'})
+    transmission = TransmissionConfig(
+        enabled=node.flag('enabled'),
+        motor_inertia=node.number('motor_inertia', None, strictly_positive=True, optional=True),
+        target_mode_frequency=node.number('target_mode_frequency', None, strictly_positive=True,
+                                          optional=True),
+        stiffness=node.number('stiffness', None, strictly_positive=True, optional=True),
+        damping_ratio=node.number('damping_ratio', minimum=0.0, maximum=1.0))
+    if transmission.target_mode_frequency is None and transmission.stiffness is None:
+        raise ConfigError('simulator.transmission.stiffness: give a stiffness or a '
+                          'target_mode_frequency')
+    if transmission.target_mode_frequency is not None and transmission.stiffness is not None:
+        raise ConfigError('simulator.transmission.stiffness: give either stiffness or '
+                          'target_mode_frequency, not both (set the other to null)')
+
+    node = root.section('friction')
+    node.reject_unknown({'enabled', 'smoothing_velocity', 'actuator', 'universal', 'spherical'})
+    friction = FrictionConfig(
+        enabled=node.flag('enabled'),
+        smoothing_velocity=node.number('smoothing_velocity', strictly_positive=True),
+        actuator=_friction(node.section('actuator')),
+        universal=_friction(node.section('universal')),
+        spherical=_friction(node.section('spherical')))
+
+    limit = root.section('torque_limit')
+    limit.reject_unknown({'enabled'})
+    delay = root.section('actuation_delay')
+    delay.reject_unknown({'enabled', 'duration'})
+    delay_duration = delay.number('duration', minimum=0.0)
+    steps = delay_duration * rate
+    if abs(steps - round(steps)) > 1e-6:
+        raise ConfigError(f'simulator.actuation_delay.duration: {delay_duration} s is not a '
+                          f'multiple of the integration step 1/{rate:g} s')
+    encoder = root.section('encoder')
+    encoder.reject_unknown({'enabled', 'counts_per_revolution'})
+
+    node = root.section('imu')
+    node.reject_unknown({'rate', 'mounting', 'noise', 'bias'})
+    imu_rate = node.number('rate', strictly_positive=True)
+    ratio = rate / imu_rate
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ConfigError(f'simulator.imu.rate: {imu_rate:g} Hz does not divide the '
+                          f'simulator rate {rate:g} Hz')
+    mounting = node.section('mounting')
+    mounting.reject_unknown({'position', 'rpy_deg'})
+    roll, pitch, yaw = np.deg2rad(mounting.vector('rpy_deg', 3))
+    noise = node.section('noise')
+    noise.reject_unknown({'enabled', 'accelerometer_std', 'gyroscope_std'})
+    bias = node.section('bias')
+    bias.reject_unknown({'enabled', 'accelerometer', 'gyroscope'})
+    imu = ImuConfig(
+        rate=imu_rate,
+        mounting_position=mounting.vector('position', 3),
+        mounting_rotation=pin.rpy.rpyToMatrix(roll, pitch, yaw),
+        noise_enabled=noise.flag('enabled'),
+        accelerometer_noise=noise.number('accelerometer_std', minimum=0.0),
+        gyroscope_noise=noise.number('gyroscope_std', minimum=0.0),
+        bias_enabled=bias.flag('enabled'),
+        accelerometer_bias=bias.vector('accelerometer', 3),
+        gyroscope_bias=bias.vector('gyroscope', 3))
+
+    constraints = root.section('constraints')
+    constraints.reject_unknown({'baumgarte_alpha', 'baumgarte_beta', 'projection_tolerance'})
+    alpha = constraints.number('baumgarte_alpha', minimum=0.0)
+    beta = constraints.number('baumgarte_beta', minimum=0.0)
+    if 2.0 * alpha / rate + (beta / rate) ** 2 >= 4.0:
+        raise ConfigError(f'simulator.constraints.baumgarte_beta: alpha {alpha:g} and beta '
+                          f'{beta:g} 1/s make the discrete constraint correction unstable at '
+                          f'{rate:g} Hz (need 2 alpha dt + (beta dt)^2 < 4)')
+    return SimulatorConfig(
+        rate=rate,
+        seed=root.integer('seed', minimum=0),
+        transmission=transmission,
+        friction=friction,
+        torque_limit_enabled=limit.flag('enabled'),
+        delay_enabled=delay.flag('enabled'),
+        delay=delay_duration,
+        encoder_quantisation_enabled=encoder.flag('enabled'),
+        encoder_counts_per_revolution=encoder.integer('counts_per_revolution', minimum=1),
+        imu=imu,
+        baumgarte_alpha=alpha,
+        baumgarte_beta=beta,
+        projection_tolerance=constraints.number('projection_tolerance',
+                                                strictly_positive=True))
+
+
+def load_simulator_config(path):
+    """Load a :class:`SimulatorConfig` from a YAML file such as ``config/simulator.yaml``.
+
+    Raises
+    ------
+    parallel_platform.model.ConfigError
+        If the file cannot be read or a field is invalid (the message names it).
+    """
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ConfigError(f'{path}: cannot read simulator file: {error}') from error
+    return simulator_config_from_dict(document, source=str(path))
+
+
+def load_default_simulator_config():
+    """Load ``simulator.yaml`` from :func:`parallel_platform.model.default_config_dir`."""
+    return load_simulator_config(default_config_dir() / 'simulator.yaml')
+
+
+# -- results ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """One IMU reading, sensor frame.
+
+    Attributes
+    ----------
+    time : float
+        Instant the sample describes [s].
+    specific_force : numpy.ndarray, shape (3,)
+        ``R_s^T (a_s - g)`` plus bias and noise [m/s^2]; +9.81 along the up axis at rest.
+    angular_velocity : numpy.ndarray, shape (3,)
+        ``R_s^T w`` plus bias and noise [rad/s].
+    """
+
+    time: float
+    specific_force: np.ndarray
+    angular_velocity: np.ndarray
+
+
+@dataclass(frozen=True)
+class EnergyBalance:
+    """Mechanical energy of the simulated platform [J].
+
+    Attributes
+    ----------
+    kinetic : float
+        Links, payload and rotors.
+    gravitational : float
+        Zero at the base-frame origin.
+    elastic : float
+        Transmission springs.
+    actuator_work : float
+        Work done by the motor torques since :meth:`PlatformSimulator.reset`.
+    """
+
+    kinetic: float
+    gravitational: float
+    elastic: float
+    actuator_work: float
+
+    @property
+    def total(self):
+        """Kinetic + gravitational + elastic [J]."""
+        return self.kinetic + self.gravitational + self.elastic
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One oscillatory mode of the linearised simulator.
+
+    Attributes
+    ----------
+    frequency : float
+        Undamped natural frequency ``|lambda|`` [rad/s].
+    damping_ratio : float
+        ``-Re(lambda) / |lambda|`` [-].
+    endplate_shape : numpy.ndarray, shape (6,)
+        Magnitude of the endplate pose part of the eigenvector, normalised [-].
+    transmission_deflection : float
+        ``|dphi - S dx| / max(|dphi|, |S dx|)`` of the eigenvector: about 0
+        when motors and cranks move together, 1 or more when the springs wind
+        up (0 without motor states) [-].
+    """
+
+    frequency: float
+    damping_ratio: float
+    endplate_shape: np.ndarray
+    transmission_deflection: float = 0.0
+
+    @property
+    def heave_participation(self):
+        """Share of heave in the endplate motion of the mode [-]."""
+        return float(self.endplate_shape[HEAVE])
+
+
+@dataclass(frozen=True)
+class LinearizedPlant:
+    """The simulator linearised about rest: ``x_dot = A x + B u``, ``y = C x``.
+
+    Attributes
+    ----------
+    state_matrix, input_matrix, output_matrix : numpy.ndarray
+        ``A`` (n, n), ``B`` (n, 6) per N m of motor torque, ``C`` (6, n) to
+        encoder angles [rad].
+    actuator_jacobian : numpy.ndarray, shape (6, 6)
+        S at the pose: crank angle per endplate pose increment.
+    holding_torques : numpy.ndarray, shape (6,)
+        Motor torques of the equilibrium [N m].
+    encoder_angles : numpy.ndarray, shape (6,)
+        Encoder angles of the equilibrium (unquantised) [rad].
+    """
+
+    state_matrix: np.ndarray
+    input_matrix: np.ndarray
+    output_matrix: np.ndarray
+    actuator_jacobian: np.ndarray
+    holding_torques: np.ndarray
+    encoder_angles: np.ndarray
+
+
+def _cross(first, second):
+    """Cross product of two 3-vectors (``numpy.cross`` is slow for single vectors)."""
+    (ax, ay, az), (bx, by, bz) = first.tolist(), second.tolist()
+    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+
+
+def _smoothed_coulomb(velocity, coulomb, viscous, smoothing):
+    """Friction torque and its slope d/dw for scalar or array velocities."""
+    ratio = np.tanh(velocity / smoothing)
+    return (coulomb * ratio + viscous * velocity,
+            coulomb * (1.0 - ratio * ratio) / smoothing + viscous)
+
+
+class PlatformSimulator:
+    """The simulated platform (the default "hardware").
+
+    Parameters
+    ----------
+    platform : parallel_platform.model.PlatformModel
+        Geometry and inertias (``config/platform.yaml``).
+    config : SimulatorConfig, optional
+        ``config/simulator.yaml`` when omitted.
+    position, rotation : numpy.ndarray, optional
+        Initial endplate pose, at rest, held by the motors (home when omitted).
+
+    Notes
+    -----
+    Time advances only through :meth:`step` (one integration step) and
+    :meth:`advance`. Motor torque commands go in through :meth:`command` (or the
+    argument of :meth:`step`) and act after the actuation delay; until the first
+    command acts, the motors hold the initial pose.
+
+    Examples
+    --------
+    >>> from parallel_platform.model import load_default_platform
+    >>> platform = load_default_platform()
+    >>> simulator = PlatformSimulator(platform, load_default_simulator_config().ideal())
+    >>> simulator.advance(0.01)
+    >>> bool(abs(simulator.endplate_pose()[0][2] - platform.home_position[2]) < 1e-6)
+    True
+    """
+
+    def __init__(self, platform, config=None, position=None, rotation=None):
+        self.platform = platform
+        self.config = config = config or load_default_simulator_config()
+        self.timestep = 1.0 / config.rate
+        self.compliant = config.transmission.enabled
+        # The rotor inertia goes into the Pinocchio model as armature (seen by
+        # constraintDynamics and crba alike), never through ClosedChainPlatform's
+        # own addition, which constraintDynamics would not see.
+        self.chain = ClosedChainPlatform(platform, build_leg_chains(platform),
+                                         include_rotor_inertia=False)
+        self.model = self.chain.model
+        self.data = self.chain.data
+        self.motor_inertia = (config.transmission.motor_inertia
+                              if config.transmission.motor_inertia is not None
+                              else platform.actuator.rotor_inertia)
+        armature = np.zeros(self.model.nv)
+        if not self.compliant:
+            armature[self.chain.actuator_velocity_indices] = self.motor_inertia
+        self.model.armature = armature
+        if self.compliant and self.motor_inertia <= 0.0:
+            raise ConfigError('simulator.transmission.motor_inertia: must be > 0 with a '
+                              'compliant transmission (the platform rotor_inertia is 0)')
+        self._build_constraints()
+        leg_count = len(platform.legs)
+        self.actuator_indices = self.chain.actuator_velocity_indices
+        self.universal_indices = np.concatenate([self.actuator_indices + 1,
+                                                 self.actuator_indices + 2])
+        self.leg_slices = self.chain.leg_velocity_slices
+        self.delay_steps = int(round(config.delay * config.rate)) if config.delay_enabled else 0
+        self.imu_interval = int(round(config.rate / config.imu.rate))
+        self.encoder_resolution = 2.0 * np.pi / config.encoder_counts_per_revolution
+        self.torque_limit = platform.actuator.torque_limit
+        self.stiffness = 0.0
+        self.damping = 0.0
+        self._leg_count = leg_count
+        self._zero_torques = np.zeros(self.model.nv)
+        if self.compliant:
+            transmission = config.transmission
+            self._set_transmission(transmission.stiffness or 1e4, 0.0)
+            self.reset(position, rotation)
+            if transmission.target_mode_frequency is None:
+                frequency = self._reference_frequency(transmission.stiffness)
+                self._set_transmission(transmission.stiffness, 2.0 * transmission.damping_ratio
+                                       * transmission.stiffness / frequency)
+            else:
+                self._tune_transmission(transmission.target_mode_frequency,
+                                        transmission.damping_ratio)
+        self.reset(position, rotation)
+
+    # -- set-up ------------------------------------------------------------------------------
+
+    def _build_constraints(self):
+        model, chain = self.model, self.chain
+        self.constraint_models = pin.StdVec_RigidConstraintModel()
+        for tip, joint in zip(chain.rod_tip_frames, chain.endplate_joint_frames):
+            tip_frame, joint_frame = model.frames[tip], model.frames[joint]
+            constraint = pin.RigidConstraintModel(
+                pin.ContactType.CONTACT_3D, model, tip_frame.parentJoint, tip_frame.placement,
+                joint_frame.parentJoint, joint_frame.placement, pin.ReferenceFrame.LOCAL)
+            constraint.m_baumgarte_parameters.Kd = 2.0 * self.config.baumgarte_alpha
+            constraint.m_baumgarte_parameters.Kp = self.config.baumgarte_beta ** 2
+            self.constraint_models.append(constraint)
+        self.constraint_datas = pin.StdVec_RigidConstraintData()
+        for constraint in self.constraint_models:
+            self.constraint_datas.append(constraint.createData())
+        pin.initConstraintDynamics(model, self.data, self.constraint_models,
+                                   self.constraint_datas)
+        # One proximal iteration with a negligible regularisation: an exact solve.
+        self.proximal = pin.ProximalSettings(1e-12, 1e-12, 1)
+
+    def _set_transmission(self, stiffness, damping):
+        self.stiffness = float(stiffness)
+        self.damping = float(damping)
+
+    def _reference_frequency(self, stiffness):
+        """Dominant-mode frequency for a given stiffness (damping does not enter |lambda|)."""
+        self._set_transmission(stiffness, 0.0)
+        return self.dominant_mode().frequency
+
+    def _tune_transmission(self, target, damping_ratio):
+        """Solve the stiffness so that the dominant mode sits at ``target`` [rad/s].
+
+        The frequency goes as sqrt(k) up to the small geometric stiffness of
+        the preloaded springs, so ``k <- k (target / omega)^2`` converges in a
+        few linearisations.
+        """
+        stiffness = 1e4
+        for _ in range(10):
+            frequency = self._reference_frequency(stiffness)
+            if abs(frequency / target - 1.0) < 1e-6:
+                break
+            stiffness *= (target / frequency) ** 2
+        self._set_transmission(stiffness, 2.0 * damping_ratio * stiffness / target)
+
+    # -- state -------------------------------------------------------------------------------
+
+    def reset(self, position=None, rotation=None):
+        """Put the endplate at rest at a pose, held by the motors; time and noise restart.
+
+        Home is an unstable equilibrium under constant motor torques (gravity's
+        geometric stiffness is negative in five directions), so without a
+        controller the platform slowly falls away from it.
+        """
+        position = self.platform.home_position if position is None else np.asarray(position)
+        rotation = np.eye(3) if rotation is None else np.asarray(rotation)
+        self.q = self.chain.configuration(position, rotation)
+        self.v = np.zeros(self.model.nv)
+        self.holding_torques = self.static_torques(self.q)
+        crank = self.chain.actuator_angles(self.q)
+        if self.compliant:
+            self.motor_angles = crank + self.holding_torques / self.stiffness
+        else:
+            self.motor_angles = crank
+        self.motor_velocities = np.zeros(self._leg_count)
+        self.applied_torques = self.holding_torques.copy()
+        self._pending = deque()
+        self.step_count = 0
+        self.time = 0.0
+        self.actuator_work = 0.0
+        self.max_constraint_violation = 0.0
+        self.projection_count = 0
+        self.rng = np.random.default_rng(self.config.seed)
+        self.acceleration = np.zeros(6)
+        self._evaluate()
+        self._sample_imu()
+
+    def static_torques(self, q):
+        """Crank torques that hold configuration ``q`` at rest [N m], shape (6,).
+
+        The endplate acceleration is affine in the crank torques; six unit
+        torques and the unforced case give the map, solved for zero acceleration.
+        """
+        zero_velocity = np.zeros(self.model.nv)
+        unforced = self._endplate_acceleration(q, zero_velocity, self._rigid_dynamics(
+            q, zero_velocity, np.zeros(self.model.nv)))
+        columns = []
+        for index in self.actuator_indices:
+            torques = np.zeros(self.model.nv)
+            torques[index] = 1.0
+            columns.append(self._endplate_acceleration(
+                q, zero_velocity, self._rigid_dynamics(q, zero_velocity, torques)) - unforced)
+        return np.linalg.solve(np.column_stack(columns), -unforced)
+
+    def endplate_pose(self):
+        """True endplate pose ``(position, rotation)``, base frame."""
+        position, rotation, _ = self.chain.endplate_state(self.q, self.v)
+        return position, rotation
+
+    def endplate_twist(self):
+        """True endplate twist ``[v, w]``, base-frame axes [m/s, rad/s]."""
+        return self.chain.endplate_state(self.q, self.v)[2]
+
+    def endplate_acceleration(self):
+        """True classical endplate acceleration at :attr:`acceleration_time`, base frame.
+
+        The acceleration at the start of the last integration step, under the
+        torque applied during it [m/s^2, rad/s^2].
+        """
+        return self.acceleration.copy()
+
+    def crank_angles(self):
+        """True crank angles theta [rad], shape (6,)."""
+        return self.chain.actuator_angles(self.q)
+
+    def crank_velocities(self):
+        """True crank rates [rad/s], shape (6,)."""
+        return self.chain.actuator_velocities(self.v)
+
+    def encoder_angles(self):
+        """What the encoders read: motor-side angles, quantised [rad], shape (6,).
+
+        With a rigid transmission the motor angle is the crank angle.
+        """
+        angles = self.motor_angles if self.compliant else self.chain.actuator_angles(self.q)
+        if self.config.encoder_quantisation_enabled:
+            resolution = self.encoder_resolution
+            angles = np.round(angles / resolution) * resolution
+        return np.array(angles, dtype=float)
+
+    def imu_sample(self):
+        """The latest IMU sample (:class:`ImuSample`)."""
+        return self.latest_imu
+
+    def constraint_violation(self):
+        """Largest rod-tip to spherical-joint distance now [m]."""
+        residual = self.chain.constraint_residual(self.q).reshape(-1, 3)
+        return float(np.max(np.linalg.norm(residual, axis=1)))
+
+    def energy(self):
+        """:class:`EnergyBalance` of the current state."""
+        kinetic = self.chain.kinetic_energy(self.q, self.v)
+        elastic = 0.0
+        if self.compliant:
+            kinetic += 0.5 * self.motor_inertia * float(self.motor_velocities
+                                                        @ self.motor_velocities)
+            twist = self.motor_angles - self.chain.actuator_angles(self.q)
+            elastic = 0.5 * self.stiffness * float(twist @ twist)
+        return EnergyBalance(kinetic, self.chain.potential_energy(self.q), elastic,
+                             self.actuator_work)
+
+    # -- commands and time -------------------------------------------------------------------
+
+    def command(self, motor_torques):
+        """Give motor torques [N m]; they act from ``time + delay`` until the next command.
+
+        Commands are clipped at the torque limit when it is enabled.
+        """
+        torques = np.array(motor_torques, dtype=float).reshape(self._leg_count)
+        if self.config.torque_limit_enabled:
+            torques = np.clip(torques, -self.torque_limit, self.torque_limit)
+        self._pending.append((self.step_count + self.delay_steps, torques))
+
+    def step(self, motor_torques=None):
+        """Advance one integration step, after giving ``motor_torques`` if not None."""
+        if motor_torques is not None:
+            self.command(motor_torques)
+        pending = self._pending
+        while pending and pending[0][0] <= self.step_count:
+            self.applied_torques = pending.popleft()[1]
+        accelerations, motor_accelerations = self._evaluate()
+        if self.step_count % self.imu_interval == 0:
+            self._sample_imu()
+        dt = self.timestep
+        self.v = self.v + dt * accelerations
+        self.q = pin.integrate(self.model, self.q, dt * self.v)
+        if self.compliant:
+            self.motor_velocities = self.motor_velocities + dt * motor_accelerations
+            step = dt * self.motor_velocities
+            self.motor_angles = self.motor_angles + step
+        else:
+            step = dt * self.v[self.actuator_indices]
+        self.actuator_work += float(self.applied_torques @ step)
+        self.step_count += 1
+        self.time = self.step_count * dt
+        if self.step_count % CONSTRAINT_CHECK_INTERVAL == 0:
+            violation = self.constraint_violation()
+            self.max_constraint_violation = max(self.max_constraint_violation, violation)
+            if violation > self.config.projection_tolerance:
+                self._project()
+
+    def advance(self, duration, motor_torques=None):
+        """Advance by ``duration`` [s] (rounded to whole steps), commanding first if given."""
+        if motor_torques is not None:
+            self.command(motor_torques)
+        for _ in range(int(round(duration * self.config.rate))):
+            self.step()
+
+    # -- dynamics ----------------------------------------------------------------------------
+
+    def _rigid_dynamics(self, q, v, tree_torques):
+        return pin.constraintDynamics(self.model, self.data, q, v, tree_torques,
+                                      self.constraint_models, self.constraint_datas,
+                                      self.proximal)
+
+    def _endplate_acceleration(self, q, v, accelerations, rotation=None):
+        """Classical endplate acceleration in base-frame axes from the tree accelerations."""
+        if rotation is None:
+            rotation = pin.Quaternion(q[3:7]).toRotationMatrix()
+        linear = accelerations[:3] + _cross(v[3:6], v[:3])
+        return np.concatenate([rotation @ linear, rotation @ accelerations[3:6]])
+
+    def _friction_torques(self, q, v, rotation):
+        """Passive-joint friction as tree torques (universal axes, spherical joints)."""
+        friction = self.config.friction
+        torques = np.zeros(self.model.nv)
+        smoothing = friction.smoothing_velocity
+        universal = friction.universal
+        if universal.coulomb or universal.viscous:
+            torques[self.universal_indices] = -_smoothed_coulomb(
+                v[self.universal_indices], universal.coulomb, universal.viscous, smoothing)[0]
+        spherical = friction.spherical
+        if spherical.coulomb or spherical.viscous:
+            # World angular Jacobian columns of the leg joints: each rod turns with the
+            # sum of its three columns times the leg rates.
+            angular = pin.computeJointJacobians(self.model, self.data, q)[3:, 6:]
+            legs = self._leg_count
+            rod_rates = (angular * v[6:]).reshape(3, legs, LEG_DOF).sum(axis=2)
+            relative = rod_rates - (rotation @ v[3:6])[:, None]
+            speed = np.sqrt((relative * relative).sum(axis=0))
+            scale = np.tanh(speed / smoothing) / np.maximum(speed, 1e-12 * smoothing)
+            moment = (spherical.coulomb * scale + spherical.viscous) * relative
+            # -moment on each rod, +moment on the endplate.
+            torques[6:] -= (angular * np.repeat(moment, LEG_DOF, axis=1)).sum(axis=0)
+            torques[3:6] += rotation.T @ moment.sum(axis=1)
+        return torques
+
+    def _evaluate(self):
+        """Accelerations of the tree and the motors at the current state and applied torque."""
+        q, v = self.q, self.v
+        rotation = pin.Quaternion(q[3:7]).toRotationMatrix()
+        self._rotation = rotation
+        friction = self.config.friction
+        tree = (self._friction_torques(q, v, rotation) if friction.enabled
+                else self._zero_torques.copy())
+        motor_accelerations = None
+        actuator_friction = friction.actuator if friction.enabled else None
+        if self.compliant:
+            crank_rates = v[self.actuator_indices]
+            transmitted = (self.stiffness * (self.motor_angles - q[7::LEG_DOF])
+                           + self.damping * (self.motor_velocities - crank_rates))
+            tree[self.actuator_indices] += transmitted
+            net = self.applied_torques - transmitted
+            inertia = self.motor_inertia
+            if actuator_friction is not None:
+                force, slope = _smoothed_coulomb(self.motor_velocities,
+                                                 actuator_friction.coulomb,
+                                                 actuator_friction.viscous,
+                                                 self.config.friction.smoothing_velocity)
+                net = net - force
+                # Linearly implicit in the motor's own friction: stable at any slope.
+                inertia = inertia + self.timestep * slope
+            motor_accelerations = net / inertia
+        else:
+            tree[self.actuator_indices] += self.applied_torques
+            if actuator_friction is not None:
+                tree[self.actuator_indices] -= _smoothed_coulomb(
+                    v[self.actuator_indices], actuator_friction.coulomb,
+                    actuator_friction.viscous, self.config.friction.smoothing_velocity)[0]
+        accelerations = self._rigid_dynamics(q, v, tree)
+        self.acceleration = self._endplate_acceleration(q, v, accelerations, rotation)
+        self.acceleration_time = self.time
+        return accelerations, motor_accelerations
+
+    def _project(self):
+        """Legs back onto the constraints at the current endplate pose and twist."""
+        position, rotation, twist = self.chain.endplate_state(self.q, self.v)
+        self.q = self.chain.configuration(position, rotation, initial_legs=self.q[7:])
+        self.v = self.chain.velocity(self.q, twist)
+        self.projection_count += 1
+
+    # -- sensors -----------------------------------------------------------------------------
+
+    def _sample_imu(self):
+        imu = self.config.imu
+        rotation = self._rotation
+        angular_velocity = rotation @ self.v[3:6]
+        linear, angular = self.acceleration[:3], self.acceleration[3:]
+        lever = rotation @ imu.mounting_position
+        point = (linear + _cross(angular, lever)
+                 + _cross(angular_velocity, _cross(angular_velocity, lever)))
+        sensor = rotation @ imu.mounting_rotation
+        specific_force = sensor.T @ (point - self.platform.gravity)
+        rate = sensor.T @ angular_velocity
+        if imu.bias_enabled:
+            specific_force = specific_force + imu.accelerometer_bias
+            rate = rate + imu.gyroscope_bias
+        if imu.noise_enabled:
+            specific_force = specific_force + self.rng.normal(0.0, imu.accelerometer_noise, 3)
+            rate = rate + self.rng.normal(0.0, imu.gyroscope_noise, 3)
+        self.latest_imu = ImuSample(self.time, specific_force, rate)
+
+    # -- linearisation -----------------------------------------------------------------------
+
+    def linearized_plant(self, position=None, rotation=None, clamp_motors=False, step=1e-6):
+        """The simulator linearised about rest at a pose: ``x_dot = A x + B u``, ``y = C x``.
+
+        The state ``x`` is ``[delta (6), twist (6), motor angles (6), motor
+        rates (6)]``: the endplate pose offset as a base-frame twist increment,
+        the endplate twist, and (compliant transmission, not clamped) the motor
+        states about their equilibrium. The input ``u`` is the motor torque
+        about the static torques of the pose; the output ``y`` the encoder
+        angles (motor side; crank side for a rigid transmission) about
+        theirs. Friction is left out: the smoothed Coulomb term would
+        linearise into a viscous damper of slope ``F / w_s``, which the real
+        (sticking) joint is not.
+
+        Parameters
+        ----------
+        position, rotation : numpy.ndarray, optional
+            Pose of the linearisation (home when omitted).
+        clamp_motors : bool
+            Hold the motor angles fixed (an infinitely stiff motor servo); then
+            ``B`` and ``C`` are zero. Ignored for a rigid transmission.
+        step : float
+            Central-difference step [m, rad, m/s, rad/s, N m].
+
+        Returns
+        -------
+        LinearizedPlant
+            With n = 24 states (compliant) or 12 (rigid or clamped).
+        """
+        position = self.platform.home_position if position is None else position
+        rotation = np.eye(3) if rotation is None else rotation
+        chain = self.chain
+        base_q = chain.configuration(position, rotation)
+        holding = self.static_torques(base_q)
+        crank = chain.actuator_angles(base_q)
+        base_motor = crank + holding / self.stiffness if self.compliant else crank
+        with_motors = self.compliant and not clamp_motors
+        size = 24 if with_motors else 12
+        legs = self._leg_count
+        saved = (self.q, self.v, self.motor_angles, self.motor_velocities,
+                 self.applied_torques, self.config)
+        self.config = dataclasses.replace(
+            self.config, friction=dataclasses.replace(self.config.friction, enabled=False))
+
+        def derivative(state, torque):
+            offset_position, offset_rotation = retract(position, rotation, state[:6])
+            self.q = chain.configuration(offset_position, offset_rotation,
+                                         initial_legs=base_q[7:])
+            self.v = chain.velocity(self.q, state[6:12])
+            self.applied_torques = holding + torque
+            if with_motors:
+                self.motor_angles = base_motor + state[12:18]
+                self.motor_velocities = state[18:24]
+            else:
+                self.motor_angles = base_motor
+                self.motor_velocities = np.zeros(legs)
+            _, motor_accelerations = self._evaluate()
+            parts = [state[6:12], self.acceleration]
+            if with_motors:
+                parts += [state[18:24], motor_accelerations]
+            return np.concatenate(parts)
+
+        def central(column_count, offset_of):
+            columns = []
+            for column in range(column_count):
+                plus, minus = offset_of(column, step), offset_of(column, -step)
+                columns.append((derivative(*plus) - derivative(*minus)) / (2.0 * step))
+            return np.column_stack(columns)
+
+        def state_offset(column, amount):
+            offset = np.zeros(size)
+            offset[column] = amount
+            return offset, np.zeros(legs)
+
+        def torque_offset(column, amount):
+            offset = np.zeros(legs)
+            offset[column] = amount
+            return np.zeros(size), offset
+
+        try:
+            state_matrix = central(size, state_offset)
+            clamped = self.compliant and clamp_motors
+            input_matrix = (np.zeros((size, legs)) if clamped
+                            else central(legs, torque_offset))
+            # S: crank angle increments per endplate pose increment.
+            jacobian = np.column_stack([chain.velocity(base_q, unit)[self.actuator_indices]
+                                        for unit in np.eye(6)])
+        finally:
+            (self.q, self.v, self.motor_angles, self.motor_velocities,
+             self.applied_torques, self.config) = saved
+            chain._last_legs = self.q[7:].copy()
+        output_matrix = np.zeros((legs, size))
+        if with_motors:
+            output_matrix[:, 12:18] = np.eye(legs)
+        elif not self.compliant:
+            output_matrix[:, :6] = jacobian
+        return LinearizedPlant(state_matrix, input_matrix, output_matrix, jacobian, holding,
+                               base_motor.copy())
+
+    def linearized_dynamics(self, position=None, rotation=None, clamp_motors=False,
+                            step=1e-6):
+        """State matrix ``A`` of :meth:`linearized_plant`, shape (n, n)."""
+        return self.linearized_plant(position, rotation, clamp_motors, step).state_matrix
+
+    def modes(self, position=None, rotation=None, clamp_motors=False):
+        """Oscillatory modes of :meth:`linearized_plant`, lowest frequency first."""
+        plant = self.linearized_plant(position, rotation, clamp_motors)
+        with_motors = plant.state_matrix.shape[0] == 24
+        eigenvalues, eigenvectors = np.linalg.eig(plant.state_matrix)
+        result = []
+        for value, vector in zip(eigenvalues, eigenvectors.T):
+            if value.imag <= 1e-6 * max(1.0, abs(value)):
+                continue
+            shape = np.abs(vector[:6])
+            norm = np.linalg.norm(shape)
+            deflection = 0.0
+            if with_motors:
+                crank = plant.actuator_jacobian @ vector[:6]
+                motor = vector[12:18]
+                deflection = float(np.linalg.norm(motor - crank)
+                                   / max(np.linalg.norm(motor), np.linalg.norm(crank), 1e-300))
+            result.append(Mode(float(abs(value)), float(-value.real / abs(value)),
+                               shape / norm if norm > 0.0 else shape, deflection))
+        return sorted(result, key=lambda mode: mode.frequency)
+
+    def dominant_mode(self, position=None, rotation=None, clamp_motors=False):
+        """The transmission mode with the largest heave participation (the seed's vibration).
+
+        Among the modes that wind the transmission up (relative motor-crank
+        deflection above half their motion: not the slow modes in which motors
+        and structure move together under the constant holding torques), the
+        one whose endplate motion is most nearly heave. With the motors
+        clamped every mode winds the springs up.
+
+        Returns
+        -------
+        Mode or None
+            None when the linearised simulator has no oscillatory transmission
+            mode (rigid transmission).
+        """
+        modes = [mode for mode in self.modes(position, rotation, clamp_motors)
+                 if clamp_motors or mode.transmission_deflection > 0.5]
+        if not modes:
+            return None
+        return max(modes, key=lambda mode: (round(mode.heave_participation, 6),
+                                            mode.frequency))

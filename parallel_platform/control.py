@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
+from pinocchio import exp3
 
 from parallel_platform.dynamics import VirtualCutInverseDynamics
 from parallel_platform.kinematics import (KinematicsError, PlatformKinematics, rotation_error,
@@ -187,7 +188,7 @@ class _ControllerBase:
         velocities = self.differentiator.update(angles)
         # Warm start one period ahead along the last twist: one Newton step then suffices.
         guess_position = self.position + self.period * self.twist[:3]
-        guess_rotation = self.rotation
+        guess_rotation = exp3(self.period * self.twist[3:]) @ self.rotation
         position, rotation, jacobian, _ = self.kinematics.forward_kinematics(
             angles, guess_position, guess_rotation)
         self.position, self.rotation = position, rotation

@@ -14,9 +14,8 @@ about the cross axis, spherical joint (quaternion x, y, z, w)]``; velocities
 endplate frame]``.
 """
 
-from dataclasses import dataclass
-
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -56,14 +55,16 @@ def pinocchio_inertia(body, frame_offset=np.zeros(3)):
     return pin.Inertia(body.mass, body.center_of_mass - frame_offset, body.rotational_inertia)
 
 
-@dataclass(frozen=True)
-class LegStepResult:
+class LegStepResult(NamedTuple):
     """Everything one leg contributes to one control cycle (seed step 4 (a)-(d)).
 
     Attributes
     ----------
     inverse_jacobian : numpy.ndarray, shape (6, 6)
         G_i = J_i^-1, endplate twist to leg joint velocities.
+
+    A named tuple rather than a dataclass: it is built six times per control
+    cycle and crosses process boundaries in the pool executor.
     joint_torques : numpy.ndarray, shape (6,)
         tau_i: virtual joint torques of the open chain [N m].
     configuration, joint_velocities, joint_accelerations : numpy.ndarray

@@ -21,6 +21,7 @@ _maintainer = _manifest.find('maintainer')
 # One line per executable: 'name = module.path:function'.
 CONSOLE_SCRIPTS = [
     'platform_experiments = parallel_platform.experiments:main',
+    'hinf_design = hinf_accel.cli:main',
 ]
 
 

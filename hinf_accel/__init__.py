@@ -25,7 +25,20 @@ design
     End-to-end design per axis, design files, iterative design.
 synthetic
     A synthetic flexible plant for tests and studies.
+platform_plant
+    The simulated platform of `parallel_platform` as the plant (with
+    `step_test`, the only modules here that import it), single-axis
+    experiments, cross-coupling.
+workflow
+    Identify -> design -> verify rounds on the platform; logs; design file
+    with provenance; summary.
+report
+    PNG plots: Figure 8 analogues, weights, closed-loop check.
+step_test
+    The seed's Figure 10 (step test with and without feedback).
+cli
+    The ``hinf_design`` command.
 """
 
-__all__ = ['compensator', 'design', 'identification', 'mseq', 'synthesis', 'synthetic',
-           'two_dof', 'weights']
+__all__ = ['cli', 'compensator', 'design', 'identification', 'mseq', 'platform_plant',
+           'report', 'step_test', 'synthesis', 'synthetic', 'two_dof', 'weights', 'workflow']

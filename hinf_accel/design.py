@@ -64,6 +64,14 @@ class DesignOptions:
         Highest ``W_T`` order tried (1 or 2).
     desired_bandwidth : float
         Bandwidth of ``G_D``, rad/s.
+    desired_bandwidth_fraction : float or None
+        If set, ``G_D``'s bandwidth is at most this fraction of the unit
+        crossing ``w_T1`` of ``W_T``: above ``w_T1`` the measured model error
+        exceeds 100 %, so the feed-forward ``Q = G_D / G_m`` would invert a
+        model that says nothing there (on an axis whose plant is much slower
+        than ``desired_bandwidth`` it asks for commands tens of times the
+        reference).  With 0.35, ``|G_D(j w_T1)| <= 0.11``.  None: always
+        `desired_bandwidth` (the seed's eq. 9).
     filter_pole : float
         Pole of the sensor filter ``F``, rad/s.
     feedforward_frequency : float or None
@@ -83,6 +91,7 @@ class DesignOptions:
     confidence: float = 2.0
     weight_order: int = 2
     desired_bandwidth: float = two_dof.DESIRED_BANDWIDTH
+    desired_bandwidth_fraction: float = None
     filter_pole: float = two_dof.SENSOR_FILTER_POLE
     feedforward_frequency: float = None
     timeout: float = synthesis.DEFAULT_TIMEOUT
@@ -251,9 +260,13 @@ def design_axis(u, y, dt, options=None, reference=None):
             f'design not below 1: gamma = {synthesis_result.gamma:.4g}, '
             f'J = {synthesis_result.sweep_norm:.4g}')
     w_s = dataclasses.replace(w_s, reference_band=band, feasibility_bandwidth=upper)
+    desired_bandwidth = options.desired_bandwidth
+    if options.desired_bandwidth_fraction is not None:
+        desired_bandwidth = min(desired_bandwidth,
+                                options.desired_bandwidth_fraction * w_t.crossover_frequency())
     controller = two_dof.build_two_dof(
         synthesis_result.controller, ident.model,
-        desired=two_dof.desired_response(options.desired_bandwidth),
+        desired=two_dof.desired_response(desired_bandwidth),
         sensor=sensor, filter_frequency=options.feedforward_frequency)
     prewarp = ident.parameters.natural_frequency
     if not prewarp < 0.9 * np.pi / dt:

@@ -355,8 +355,14 @@ def _output_error_fit(u, y, dt, start, bounds):
     # The log parametrisation keeps every parameter positive, so the
     # unconstrained Levenberg-Marquardt solver can be used; the bounds only
     # clip the start and reject a run-away result.
-    solution = optimize.least_squares(residual, theta0, method='lm', x_scale='jac',
-                                      xtol=1e-10, ftol=1e-12, max_nfev=300)
+    # A run-away step (a time constant of 1e30 s, or one that underflows to
+    # 0) breaks `discretise`; that start is then a failure, not an error.
+    try:
+        with np.errstate(over='ignore', invalid='ignore'):
+            solution = optimize.least_squares(residual, theta0, method='lm', x_scale='jac',
+                                              xtol=1e-10, ftol=1e-12, max_nfev=300)
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError, FloatingPointError):
+        return start, np.inf
     if np.any(solution.x < bounds[0]) or np.any(solution.x > bounds[1]):
         return start, np.inf
     return _unpack(solution.x, delay), float(np.sum(solution.fun ** 2))

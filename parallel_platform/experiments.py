@@ -1,6 +1,6 @@
-"""The seed's dynamic-control experiments (Figures 6 and 7) on the simulated platform.
+"""The seed's experiments (Figures 6, 7 and 10) on the simulated platform.
 
-Run ``python -m parallel_platform.experiments [figure6|figure7|all] [--out DIR]``
+Run ``python -m parallel_platform.experiments [figure6|figure7|figure10|all] [--out DIR]``
 (``make run``). Each experiment writes a PNG and the command prints a
 metrics table.
 
@@ -11,6 +11,10 @@ metrics table.
 * Figure 7: heave reference +5 m/s^2 for 0.2 s then -5 m/s^2 for 0.2 s;
   endplate acceleration measured by the IMU under dynamic control, with the
   vibration of the compliant transmission near the dominant mode and the lag.
+* Figure 10: the Figure 7 reference again, with the H-infinity acceleration
+  feedback of ``config/acceleration_feedback.yaml`` (written by
+  ``hinf_design``) in the loop, beside dynamic control alone
+  (:mod:`hinf_accel.step_test`).
 
 Both motions are centred on home (they start half their travel below it)
 so that they stay inside the +-0.15 m workspace.
@@ -252,6 +256,27 @@ def figure7(setup):
                          record.imu_acceleration(setup.simulator_config, setup.platform.gravity))
 
 
+def figure10(setup, design_path=None):
+    """Seed Figure 10: the Figure 7 steps with acceleration feedback, beside dynamic control.
+
+    Parameters
+    ----------
+    setup : ExperimentSetup
+    design_path : pathlib.Path, optional
+        Design file (``config/acceleration_feedback.yaml`` when omitted).
+
+    Returns
+    -------
+    hinf_accel.step_test.StepTestResult
+    """
+    # Imported here: parallel_platform itself does not depend on hinf_accel.
+    from hinf_accel.platform_plant import SimulatedPlatformPlant
+    from hinf_accel.step_test import step_test
+
+    plant = SimulatedPlatformPlant(setup.platform, setup.simulator_config, setup.control_config)
+    return step_test(plant, design_path)
+
+
 # -- plots and table -------------------------------------------------------------------------
 
 
@@ -350,16 +375,19 @@ def metrics_table(figure6_result=None, figure7_result=None):
 def _parser():
     parser = argparse.ArgumentParser(
         prog='platform_experiments',
-        description="Reproduce the seed's dynamic-control experiments (Figures 6 and 7) on "
-                    'the simulated platform; writes PNGs and prints a metrics table.')
+        description="Reproduce the seed's experiments (Figures 6, 7 and 10) on the simulated "
+                    'platform; writes PNGs and prints a metrics table.')
     parser.add_argument('experiment', nargs='?', default='all',
-                        choices=('figure6', 'figure7', 'all'),
+                        choices=('figure6', 'figure7', 'figure10', 'all'),
                         help='which experiment to run (default: all)')
     parser.add_argument('--out', default='out', type=Path,
                         help='folder for the PNG plots (default: out/)')
     parser.add_argument('--platform', type=Path, help='platform YAML (default: config/)')
     parser.add_argument('--simulator', type=Path, help='simulator YAML (default: config/)')
     parser.add_argument('--control', type=Path, help='dynamic control YAML (default: config/)')
+    parser.add_argument('--design', type=Path,
+                        help='acceleration feedback design file for figure 10 '
+                             '(default: config/acceleration_feedback.yaml)')
     return parser
 
 
@@ -384,7 +412,25 @@ def main(argv=None):
         path = arguments.out / 'figure7_endplate_acceleration.png'
         plot_figure7(figure7_result, path)
         print(f'wrote {path}')
-    print(metrics_table(figure6_result, figure7_result))
+    figure10_result = None
+    if arguments.experiment in ('figure10', 'all'):
+        from hinf_accel.step_test import default_design_path, metrics_table as table10
+        from hinf_accel.step_test import plot_figure10
+
+        design_path = arguments.design or default_design_path()
+        if design_path.is_file():
+            figure10_result = figure10(setup, design_path)
+            path = arguments.out / 'figure10_acceleration_feedback.png'
+            plot_figure10(figure10_result, path)
+            print(f'wrote {path}')
+        else:
+            print(f'figure 10 skipped: no design file {design_path} (run hinf_design)')
+            if arguments.experiment == 'figure10':
+                return 1
+    if figure6_result is not None or figure7_result is not None:
+        print(metrics_table(figure6_result, figure7_result))
+    if figure10_result is not None:
+        print(table10(figure10_result))
     sys.stdout.flush()
     return 0
 

@@ -77,6 +77,7 @@ def test_setup_py_matches_package_xml(setup_data):
             assert top in setup_data['packages']
     scripts = _console_scripts(setup_data)
     assert scripts.get('platform_experiments') == 'parallel_platform.experiments:main'
+    assert scripts.get('hinf_design') == 'hinf_accel.cli:main'
 
 
 def _tree_snapshot(root):

@@ -1,0 +1,230 @@
+"""``hinf_design``: identify -> design -> verify -> save, on the simulated platform or a log.
+
+Commands (``hinf_design [command] [options]``)::
+
+    iterate   (default) on the simulated platform: single-axis M-sequence
+              experiments, a third-order model and an H-infinity design per
+              axis, the experiments again with the compensator in the loop
+              (verification), another design stage for the axes that miss
+              the spec, up to --rounds rounds; writes the design file and
+              the report
+    identify  the experiments and the identification only: Figure 8
+              analogues, cross-coupling, and the record as a log that
+              ``design --from-log`` accepts
+    design    one design (no verification) from --from-log FILE, the log of
+              a real platform (format: `hinf_accel.workflow`), or from a
+              fresh identification of the simulated platform
+
+``--from-log FILE`` without a command means ``design --from-log FILE``.
+
+Files: the design file (``--config``, default
+``config/acceleration_feedback.yaml``: the versioned file the run-time
+compensator and the ROS node load with `hinf_accel.design.load_design`),
+and in the report folder (``--out``, default ``out/hinf_design``)
+``figure8_<axis>.png``, ``weights.png``, ``closed_loop.png``,
+``cross_coupling.png``, ``summary.txt`` and ``identification_log.npz``.
+
+Exit status: 0 when the design file was written and the spec holds (or
+the design was not verified: ``design``), 1 when it was written but the
+spec does not hold on every axis after the last round, 2 on bad arguments
+or data.  The top level imports nothing heavy, so that the solver's child
+processes start fast.
+"""
+
+import argparse
+from pathlib import Path
+import sys
+
+COMMANDS = ('iterate', 'identify', 'design')
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog='hinf_design',
+        description='H-infinity acceleration feedback (Yamane et al., section 4): identify '
+                    'the dynamically controlled platform axis by axis with M-sequences, '
+                    'design, verify and save the compensator.')
+    parser.add_argument('command', nargs='?', choices=COMMANDS, default=None,
+                        help='iterate (default), identify, or design')
+    parser.add_argument('--from-log', type=Path, metavar='FILE',
+                        help='design from a logged record (.npz or .csv: time, reference '
+                             'accel x6, measured accel x6[, axis]) instead of the simulator')
+    parser.add_argument('--out', type=Path, default=Path('out') / 'hinf_design',
+                        help='report folder (default: out/hinf_design)')
+    parser.add_argument('--config', type=Path, default=None,
+                        help='design file to write (default: config/acceleration_feedback.yaml)')
+    parser.add_argument('--rounds', type=int, default=2,
+                        help='largest number of design rounds (iterate; default 2)')
+    parser.add_argument('--duration', type=float, default=None,
+                        help='record length per axis and round, s (default 8)')
+    parser.add_argument('--spec', type=float, default=None,
+                        help='largest allowed max |H - G_D| over 1-150 rad/s (default 0.25)')
+    parser.add_argument('--jobs', type=int, default=None,
+                        help='experiments in parallel processes (default: up to 2 by CPU)')
+    parser.add_argument('--no-plots', action='store_true', help='skip the PNG report')
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    return parser
+
+
+class _Progress:
+    """tqdm bar fed by the workflow's progress callbacks."""
+
+    def __init__(self, total, quiet):
+        from tqdm import tqdm
+        self.bar = tqdm(total=total, unit='step', disable=quiet, file=sys.stderr,
+                        dynamic_ncols=True)
+
+    def __call__(self, description):
+        self.bar.set_description(description)
+        self.bar.update(1)
+
+    def close(self):
+        if self.bar.n < self.bar.total:     # stopped early: the spec held
+            self.bar.total = self.bar.n
+            self.bar.refresh()
+        self.bar.close()
+
+
+def _default_jobs():
+    import os
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def _write_outputs(result, arguments, experiments=None):
+    from hinf_accel import report, workflow
+    from hinf_accel.step_test import default_design_path
+
+    config = arguments.config or default_design_path()
+    if any(result.stages):
+        workflow.save_result(config, result)
+        written = [config]
+    else:
+        written = []
+    arguments.out.mkdir(parents=True, exist_ok=True)
+    if experiments is not None:
+        log = arguments.out / 'identification_log.npz'
+        workflow.save_log(log, experiments)
+        written.append(log)
+    if not arguments.no_plots:
+        written.extend(report.write_report(result, arguments.out))
+    return written
+
+
+def _coupling_text(coupling):
+    from hinf_accel.design import AXIS_NAMES
+
+    if coupling is None:
+        return ''
+    lines = ['cross-coupling, RMS(response) / RMS(excited) [%] (columns: excited axis):',
+             ' ' * 7 + ''.join(f'{name:>8}' for name in AXIS_NAMES)]
+    for row, name in zip(coupling.rms_ratio, AXIS_NAMES):
+        lines.append(f'{name:<7}' + ''.join(f'{100 * value:>8.1f}' for value in row))
+    return '\n'.join(lines)
+
+
+def _run_identify(arguments, settings, jobs, quiet):
+    from hinf_accel import identification, platform_plant, report, workflow
+    from hinf_accel.design import AXIS_NAMES
+
+    plant = platform_plant.SimulatedPlatformPlant()
+    progress = _Progress(len(AXIS_NAMES), quiet)
+    try:
+        experiments = platform_plant.single_axis_experiments(
+            plant, settings.duration, settings.amplitudes, settings.hold_samples,
+            settle_time=settings.settle_time, lead_time=settings.lead_time,
+            washout_frequency=settings.washout_frequency, jobs=jobs, progress=progress)
+    finally:
+        progress.close()
+    arguments.out.mkdir(parents=True, exist_ok=True)
+    lines = [f'{"axis":<6} {"K":>6} {"wn [rad/s]":>10} {"zeta":>6} {"T [ms]":>7} '
+             f'{"delay":>5} {"fit %":>6}']
+    for axis, name in enumerate(AXIS_NAMES):
+        ident = identification.identify_third_order(*experiments.record(axis), plant.dt)
+        p = ident.parameters
+        lines.append(f'{name:<6} {p.gain:>6.3f} {p.natural_frequency:>10.1f} '
+                     f'{p.damping_ratio:>6.3f} {1e3 * p.lag_time_constant:>7.2f} '
+                     f'{p.delay_samples:>5d} {ident.fit_percent:>6.1f}')
+        if not arguments.no_plots:
+            report.plot_figure8(ident, axis, arguments.out / f'figure8_{name}.png')
+    coupling = experiments.cross_coupling()
+    if not arguments.no_plots:
+        report.plot_cross_coupling(coupling, arguments.out / 'cross_coupling.png')
+    log = arguments.out / 'identification_log.npz'
+    workflow.save_log(log, experiments)
+    mode = plant.dominant_mode()
+    text = '\n'.join(lines + [_coupling_text(coupling),
+                              f'simulator dominant mode: {mode.frequency:.1f} rad/s'])
+    (arguments.out / 'summary.txt').write_text(text + '\n')
+    print(text)
+    print(f'wrote {log} and the plots in {arguments.out}')
+    return 0
+
+
+def main(argv=None):
+    """Entry point of ``hinf_design``; returns the exit status."""
+    arguments = _parser().parse_args(argv)
+    command = arguments.command or ('design' if arguments.from_log else 'iterate')
+    if arguments.from_log is not None and command != 'design':
+        print('hinf_design: --from-log goes with the design command', file=sys.stderr)
+        return 2
+    if arguments.rounds < 0 or (arguments.duration is not None and arguments.duration <= 0):
+        print('hinf_design: --rounds must be >= 0 and --duration > 0', file=sys.stderr)
+        return 2
+
+    import dataclasses
+
+    from hinf_accel import workflow
+
+    settings = workflow.ExperimentSettings()
+    if arguments.duration is not None:
+        settings = dataclasses.replace(settings, duration=arguments.duration)
+    spec = workflow.DEFAULT_SPEC
+    if arguments.spec is not None:
+        spec = dataclasses.replace(spec, max_tracking_error=arguments.spec)
+    jobs = arguments.jobs or _default_jobs()
+    quiet = arguments.quiet
+
+    if command == 'identify':
+        return _run_identify(arguments, settings, jobs, quiet)
+
+    experiments = None
+    if command == 'design' and arguments.from_log is not None:
+        progress = _Progress(6, quiet)
+        try:
+            result = workflow.design_from_log(arguments.from_log, spec=spec, progress=progress)
+        except (OSError, workflow.LogError) as error:
+            progress.close()
+            print(f'hinf_design: {error}', file=sys.stderr)
+            return 2
+        progress.close()
+    else:
+        from hinf_accel.platform_plant import SimulatedPlatformPlant
+
+        verify = command == 'iterate'
+        rounds = arguments.rounds if verify else 1
+        progress = _Progress(6 * (rounds + int(verify)) + 6 * rounds, quiet)
+        try:
+            result = workflow.iterate_on_platform(SimulatedPlatformPlant(), rounds=rounds,
+                                                  spec=spec, settings=settings, jobs=jobs,
+                                                  progress=progress, verify=verify)
+        finally:
+            progress.close()
+        experiments = result.rounds[0].experiments
+    written = _write_outputs(result, arguments, experiments)
+    text = '\n'.join(filter(None, [workflow.summary_table(result),
+                                   _coupling_text(result.cross_coupling)]))
+    arguments.out.mkdir(parents=True, exist_ok=True)
+    (arguments.out / 'summary.txt').write_text(text + '\n')
+    print(text)
+    for path in written:
+        print(f'wrote {path}')
+    if not any(result.stages):
+        print('hinf_design: no axis could be designed', file=sys.stderr)
+        return 2
+    if result.verified and not result.satisfied:
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,694 @@
+"""The simulated platform as the plant ``G`` of section 4: the bridge to `parallel_platform`.
+
+`SimulatedPlatformPlant.run` has the interface of
+`hinf_accel.synthetic.SyntheticPlatform.run` (``reference (N, 6) ->
+measured (N, 6)``, optionally with a compensator in the loop), but behind
+it is the whole dynamically controlled platform of the seed's section 3:
+`parallel_platform.simulator.PlatformSimulator` (compliant transmissions,
+friction, one period of actuation delay, encoder quantisation, a noisy,
+biased IMU) driven in lockstep by the resolved acceleration controller of
+``config/dynamic_control.yaml``.  No ROS.
+
+One control period ``k`` (1 kHz by default)::
+
+    r_k                          user reference acceleration (row k of `reference`)
+    r'_k = r_k + alpha_k         alpha_k: slow anchor, see below
+    u_k  = K_hat(r'_k, y_k)      compensator (u_k = r'_k without one)
+    DesiredState(p_k, R_k, v_k, u_k)   u integrated online (ReferenceIntegrator)
+    dynamic controller -> motor torques -> simulator over [t_k, t_k+1)
+    y_k+1 <- IMU sample of t_k   (what the compensator sees at the next period)
+
+The measurement ``y``:
+
+* linear axes: the IMU specific force, less the accelerometer offset found
+  at rest before the record (a tare, as any real accelerometer gets), turned
+  into the base frame with the forward-kinematics orientation of the
+  controller (not the simulator's true pose) and with gravity removed
+  (`parallel_platform.closed_loop.imu_acceleration_in_base`);
+* angular axes: the gyro rate in the base frame (same orientation),
+  differentiated by a backward difference and low-passed by a second-order
+  Butterworth filter (`PlantSettings.angular_filter_frequency`, 300 rad/s:
+  a backward difference of gyro noise of 0.002 rad/s at 1 kHz alone is
+  2.8 rad/s^2 RMS; filtered it is about 0.17 rad/s^2).  The filter is part
+  of the plant that identification sees.
+
+``y_k`` passed to the compensator at period ``k`` (and returned as
+``measured[k]``) is the latest IMU sample at that instant, the one of
+``t_k-1``; the fresh flag is true when it is newer than the one of the
+previous period (always, with the IMU at the control rate).
+
+Keeping the pose in the workspace.  An acceleration reference has no
+position; integrated, an M-sequence random-walks out of the +-0.15 m
+workspace in seconds.  Two separate mechanisms:
+
+* the identification excitation is washed out before it is given to the
+  plant (`washout`, `axis_excitation`): the M-sequence plus a critically
+  damped pull of its own integral towards home at 2 rad/s.  The plant is
+  then identified from the signal it really receives, so the washout never
+  biases ``G``; it only removes excitation below about 2 rad/s, which no
+  design here uses.  A 2 m/s^2, 8 ms-chip M-sequence so washed out moves
+  the endplate by ``A sqrt(T_chip / (4 w^3))`` = 3 cm RMS (5 cm at most
+  in the default experiments);
+* inside the plant, the pose given to the dynamic controller is the integral
+  of its acceleration reference ``u`` (so that eq. 3's PD terms never fight
+  the compensator), and ``alpha`` pulls that integral towards the integral
+  of the user reference ``r`` (critically damped at
+  `PlantSettings.anchor_frequency`, 0.5 rad/s).  ``alpha`` is added to the
+  compensator's reference, not to ``u``: inside the acceleration loop the
+  compensator would reject it as a disturbance (its low-frequency gain is
+  about 100), so a residual accelerometer bias ``b`` would drift the pose
+  by ``100 b / w^2``; outside, the drift is ``b / w^2`` (1 cm for 2.5 mm/s^2
+  at 0.5 rad/s).  Without a compensator ``u = r`` and ``alpha`` is exactly
+  zero, so identification records are unaffected; with one, ``alpha`` is
+  the slow correction of ``double integral (u - r)``, a few hundredths of a
+  m/s^2 in the step test.
+
+Every run starts from the same state (simulator reset, fresh controller,
+the simulator's seeded noise generator restarted), so runs are
+deterministic.
+"""
+
+import concurrent.futures
+import copy
+import dataclasses
+import multiprocessing
+import sys
+
+import numpy as np
+from scipy import signal
+
+from hinf_accel import identification, mseq, synthesis
+from hinf_accel.design import AXIS_NAMES
+from parallel_platform.closed_loop import (build_controller, imu_acceleration_in_base,
+                                           load_default_dynamic_control_config)
+from parallel_platform.control import check_reference, DesiredState, pose_error
+from parallel_platform.model import load_default_platform
+from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
+from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
+
+#: Default M-sequence levels per axis for identification: m/s^2 (surge, sway,
+#: heave) and rad/s^2 (roll, pitch, yaw).  Large enough that motor friction
+#: (8 N m against about 100 N m of dynamic torque) and sensor noise stay small
+#: against the response, small enough that the washed-out motion stays within
+#: a few cm / degrees of home.
+DEFAULT_AMPLITUDES = (2.0, 2.0, 2.0, 4.0, 4.0, 6.0)
+#: Washout of the identification excitation, rad/s (see module docstring).
+DEFAULT_WASHOUT_FREQUENCY = 2.0
+#: Samples per M-sequence chip (8 ms at 1 kHz: first spectral null at
+#: 785 rad/s, flat within 3 dB to about 350 rad/s).
+DEFAULT_HOLD_SAMPLES = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantSettings:
+    """How the simulated platform is wrapped as a plant (see the module docstring).
+
+    Attributes
+    ----------
+    anchor_frequency : float
+        Natural frequency of the pull of the controller's pose reference
+        towards the integral of the user reference, rad/s; 0 disables it.
+    angular_filter_frequency : float
+        Corner of the second-order Butterworth low-pass on the differentiated
+        gyro rate, rad/s.
+    rest_time : float
+        Time at rest under dynamic control before the record starts, s.  The
+        accelerometer is tared over its last 80 % (the first 0.2 s hold the
+        controller's start-up transient, a few mm/s^2); averaging 800
+        samples of 0.02 m/s^2 noise leaves about 1 mm/s^2 of offset, i.e.
+        4 mm of steady drift through the 0.5 rad/s anchor.
+    tare_accelerometer : bool
+        Remove the accelerometer offset measured at rest.
+    check_workspace : bool
+        Reject (raise `parallel_platform.control.ReferenceRejected`) a pose
+        reference outside the workspace.
+    """
+
+    anchor_frequency: float = 0.5
+    angular_filter_frequency: float = 300.0
+    rest_time: float = 1.0
+    tare_accelerometer: bool = True
+    check_workspace: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantRecord:
+    """Time series of one `SimulatedPlatformPlant.run_record`, one row per control period.
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Control instants ``t_k`` from the start of the record, s.
+    reference : ndarray, shape (n, 6)
+        User reference acceleration ``r`` [m/s^2, rad/s^2], base-frame axes.
+    loop_reference : ndarray, shape (n, 6)
+        ``r + alpha``: the reference of the outermost loop (the compensator's,
+        or the dynamic controller's without one).
+    command : ndarray, shape (n, 6)
+        ``u``: acceleration reference of the dynamic controller.
+    measured : ndarray, shape (n, 6)
+        ``y``: measured acceleration available at ``t_k`` (the one the
+        compensator received).
+    measurement_time : ndarray, shape (n,)
+        Instant that ``measured[k]`` describes, s (``t_k - dt`` at 1 kHz).
+    fresh : ndarray of bool, shape (n,)
+        Freshness flag given with ``measured[k]``.
+    true_acceleration : ndarray, shape (n, 6)
+        The simulator's true classical endplate acceleration at ``t_k``.
+    pose_offset : ndarray, shape (n, 6)
+        True endplate pose from home ``[p - p_home, log(R)]`` [m, rad].
+    reference_pose_offset : ndarray, shape (n, 6)
+        Pose given to the dynamic controller, from home.
+    motor_torques : ndarray, shape (n, 6)
+        Torques sent [N m].
+    accelerometer_offset : ndarray, shape (3,)
+        Offset removed by the tare, sensor frame [m/s^2].
+    dt : float
+        Control period, s.
+    """
+
+    time: np.ndarray
+    reference: np.ndarray
+    loop_reference: np.ndarray
+    command: np.ndarray
+    measured: np.ndarray
+    measurement_time: np.ndarray
+    fresh: np.ndarray
+    true_acceleration: np.ndarray
+    pose_offset: np.ndarray
+    reference_pose_offset: np.ndarray
+    motor_torques: np.ndarray
+    accelerometer_offset: np.ndarray
+    dt: float
+
+
+class GyroDifferentiator:
+    """Angular acceleration from gyro rates: backward difference, Butterworth low-pass.
+
+    The angular-axis measurement of the plant identified here; a run-time
+    measurement of the angular axes should use the same filter (cutoff in
+    the design file's ``provenance.source.plant_settings``), or the
+    compensator sees another plant than the one it was designed for.
+
+    Parameters
+    ----------
+    period : float
+        Sample period of the rates, s.
+    cutoff : float
+        Corner of the second-order Butterworth low-pass, rad/s (below the
+        Nyquist frequency).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> differentiator = GyroDifferentiator(1e-3, 300.0)
+    >>> rates = [differentiator.update(np.full(3, 2e-3 * k)) for k in range(200)]
+    >>> np.round(rates[-1], 6).tolist()       # a ramp of 2 rad/s^2
+    [2.0, 2.0, 2.0]
+    """
+
+    def __init__(self, period, cutoff):
+        nyquist = np.pi / period
+        if not 0.0 < cutoff < nyquist:
+            raise ValueError(f'angular_filter_frequency must be in (0, {nyquist:.4g}) rad/s')
+        self.b, self.a = signal.butter(2, cutoff / nyquist)
+        self.period = period
+        self.previous = None
+        self.state = np.zeros((2, 3))
+
+    def update(self, rate):
+        """Filtered ``d rate / dt`` for one new sample, shape (3,)."""
+        if self.previous is None:
+            self.previous = rate.copy()
+        difference = (rate - self.previous) / self.period
+        self.previous = rate.copy()
+        # Direct form II transposed.
+        b, a, state = self.b, self.a, self.state
+        output = b[0] * difference + state[0]
+        state[0] = b[1] * difference - a[1] * output + state[1]
+        state[1] = b[2] * difference - a[2] * output
+        return output
+
+
+class _Measurement:
+    """IMU sample plus forward-kinematics orientation -> the six measured accelerations."""
+
+    def __init__(self, simulator_config, gravity, settings):
+        imu = simulator_config.imu
+        self.mounting_rotation = np.asarray(imu.mounting_rotation, dtype=float)
+        self.mounting_position = np.asarray(imu.mounting_position, dtype=float)
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.filter = GyroDifferentiator(1.0 / imu.rate, settings.angular_filter_frequency)
+        self.offset = np.zeros(3)
+        self._tare = []
+
+    def collect_tare(self, sample, rotation):
+        """Remember the offset of one sample taken at rest (true specific force ``-R^T g``)."""
+        sensor = rotation @ self.mounting_rotation
+        self._tare.append(sample.specific_force + sensor.T @ self.gravity)
+
+    def finish_tare(self):
+        if self._tare:
+            self.offset = np.mean(self._tare, axis=0)
+        self._tare = []
+
+    def linear(self, sample, rotation):
+        """Sensor-point acceleration, base frame, gravity and tared offset removed."""
+        force = sample.specific_force - self.offset
+        return imu_acceleration_in_base(force[np.newaxis], sample.angular_velocity[np.newaxis],
+                                        rotation[np.newaxis], self.mounting_rotation,
+                                        self.gravity)[0]
+
+    def update(self, sample, rotation):
+        """Measured ``[dv/dt, dw/dt]`` of the endplate origin, base frame."""
+        linear = self.linear(sample, rotation)
+        rate = rotation @ self.mounting_rotation @ sample.angular_velocity
+        angular = self.filter.update(rate)
+        if np.any(self.mounting_position):
+            lever = rotation @ self.mounting_position
+            linear = linear - np.cross(angular, lever) - np.cross(rate, np.cross(rate, lever))
+        return np.concatenate([linear, angular])
+
+
+class SimulatedPlatformPlant:
+    """The dynamically controlled simulated platform, reference acceleration in, measured out.
+
+    Parameters
+    ----------
+    platform : parallel_platform.model.PlatformModel, optional
+        ``config/platform.yaml`` by default.
+    simulator_config : parallel_platform.simulator.SimulatorConfig, optional
+        ``config/simulator.yaml`` by default.
+    control_config : parallel_platform.closed_loop.DynamicControlConfig, optional
+        ``config/dynamic_control.yaml`` by default.
+    settings : PlantSettings, optional
+        Anchor, angular filter, rest and tare.
+    start_position, start_rotation : array_like, optional
+        Pose at rest at the start of every run (home by default).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> plant = SimulatedPlatformPlant()
+    >>> measured = plant.run(np.zeros((50, 6)))
+    >>> measured.shape
+    (50, 6)
+    """
+
+    def __init__(self, platform=None, simulator_config=None, control_config=None,
+                 settings=None, start_position=None, start_rotation=None):
+        self.platform = platform or load_default_platform()
+        self.simulator_config = simulator_config or load_default_simulator_config()
+        self.control_config = control_config or load_default_dynamic_control_config()
+        self.settings = settings or PlantSettings()
+        self.start_position = (self.platform.home_position.copy() if start_position is None
+                               else np.asarray(start_position, dtype=float))
+        self.start_rotation = (np.eye(3) if start_rotation is None
+                               else np.asarray(start_rotation, dtype=float))
+        substeps = self.control_config.period * self.simulator_config.rate
+        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+            raise ValueError(f'simulator rate {self.simulator_config.rate} Hz is not a '
+                             f'multiple of the control rate {self.control_config.rate} Hz')
+        self._substeps = int(round(substeps))
+        self._simulator = None
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state['_simulator'] = None    # Pinocchio models are rebuilt where they are needed
+        return state
+
+    @property
+    def dt(self):
+        """Control period, s."""
+        return float(self.control_config.period)
+
+    def simulator(self):
+        """The `PlatformSimulator` (built on first use, transmission tuned at home)."""
+        if self._simulator is None:
+            self._simulator = PlatformSimulator(self.platform, self.simulator_config)
+        return self._simulator
+
+    def dominant_mode(self):
+        """The simulator's dominant (heave) transmission mode at home (`Mode` or None)."""
+        return self.simulator().dominant_mode()
+
+    def with_start(self, position, rotation=None):
+        """A copy of this plant that starts every run at rest at another pose."""
+        other = copy.copy(self)
+        other.start_position = np.asarray(position, dtype=float)
+        other.start_rotation = (np.eye(3) if rotation is None
+                                else np.asarray(rotation, dtype=float))
+        return other
+
+    def run(self, reference, dt=None, compensator=None):
+        """Run a reference acceleration record from rest; return the measured acceleration.
+
+        Parameters
+        ----------
+        reference : array_like, shape (n, 6)
+            User reference acceleration per control period [m/s^2, rad/s^2],
+            base-frame axes (surge, sway, heave, roll, pitch, yaw).
+        dt : float, optional
+            Must equal the control period if given.
+        compensator : object, optional
+            Anything with ``step(reference, measured, measurement_fresh)``
+            (an `hinf_accel.compensator.AccelerationCompensator`); called once
+            per period, its output is the dynamic controller's acceleration
+            reference.
+
+        Returns
+        -------
+        ndarray, shape (n, 6)
+            ``measured``: what the compensator received at each period.
+
+        Raises
+        ------
+        parallel_platform.control.ReferenceRejected
+            If the pose reference leaves the workspace.
+        """
+        return self.run_record(reference, dt, compensator).measured
+
+    def run_record(self, reference, dt=None, compensator=None):
+        """As `run`, returning the whole `PlantRecord`."""
+        period = self.dt
+        if dt is not None and abs(dt - period) > 1e-12 * period:
+            raise ValueError(f'plant runs at dt={period}, asked for {dt}')
+        reference = np.atleast_2d(np.asarray(reference, dtype=float))
+        if reference.ndim != 2 or reference.shape[1] != 6:
+            raise ValueError(f'reference must have shape (n, 6), got {reference.shape}')
+        settings = self.settings
+        platform = self.platform
+        simulator = self.simulator()
+        simulator.reset(self.start_position, self.start_rotation)
+        controller = build_controller(platform, self.control_config)
+        controller.reset(simulator.encoder_angles(), self.start_position, self.start_rotation)
+        measurement = _Measurement(self.simulator_config, platform.gravity, settings)
+        integrator_config = ReferenceIntegratorConfig(period)
+        user = ReferenceIntegrator(integrator_config, self.start_position, self.start_rotation)
+        commanded = ReferenceIntegrator(integrator_config, self.start_position,
+                                        self.start_rotation)
+        home = platform.home_position
+        anchor = settings.anchor_frequency
+
+        hold = DesiredState(self.start_position, self.start_rotation)
+        last_time = -np.inf
+        latest = np.zeros(6)
+        rest_steps = int(round(settings.rest_time / period))
+        tare_from = rest_steps // 5
+        for step in range(rest_steps):
+            output = controller.update(simulator.encoder_angles(), hold)
+            self._advance(simulator, output.actuator_torques)
+            sample = simulator.imu_sample()
+            if sample.time > last_time:
+                last_time = sample.time
+                if settings.tare_accelerometer and step >= tare_from:
+                    measurement.collect_tare(sample, output.rotation)
+                latest = measurement.update(sample, output.rotation)
+        if settings.tare_accelerometer and rest_steps:
+            measurement.finish_tare()
+            latest[:3] = measurement.linear(sample, output.rotation)
+        latest_time = last_time - simulator.time
+
+        count = len(reference)
+        out = {name: np.zeros((count, 6)) for name in (
+            'loop_reference', 'command', 'measured', 'true_acceleration', 'pose_offset',
+            'reference_pose_offset', 'motor_torques')}
+        measurement_time = np.zeros(count)
+        fresh_flags = np.zeros(count, dtype=bool)
+        fresh = True
+        start_time = simulator.time
+        for k in range(count):
+            loop_reference = reference[k]
+            if anchor > 0.0:
+                loop_reference = loop_reference + (
+                    anchor ** 2 * pose_error(user.position, user.rotation,
+                                             commanded.position, commanded.rotation)
+                    + 2.0 * anchor * (user.twist - commanded.twist))
+            if compensator is None:
+                command = loop_reference
+            else:
+                command = np.asarray(compensator.step(loop_reference, latest, fresh),
+                                     dtype=float)
+            out['measured'][k] = latest
+            measurement_time[k] = latest_time
+            fresh_flags[k] = fresh
+            out['loop_reference'][k] = loop_reference
+            out['command'][k] = command
+            user.step(reference[k])
+            desired = commanded.step(command)
+            if settings.check_workspace:
+                check_reference(platform, desired)
+            out['reference_pose_offset'][k] = pose_error(desired.position, desired.rotation,
+                                                         home, np.eye(3))
+            position, rotation = simulator.endplate_pose()
+            out['pose_offset'][k] = pose_error(position, rotation, home, np.eye(3))
+            output = controller.update(simulator.encoder_angles(), desired)
+            out['motor_torques'][k] = output.actuator_torques
+            out['true_acceleration'][k] = self._advance(simulator, output.actuator_torques)
+            sample = simulator.imu_sample()
+            fresh = sample.time > last_time
+            if fresh:
+                last_time = sample.time
+                latest = measurement.update(sample, output.rotation)
+                latest_time = sample.time - start_time
+        return PlantRecord(time=np.arange(count) * period, reference=reference.copy(),
+                           measurement_time=measurement_time, fresh=fresh_flags,
+                           accelerometer_offset=measurement.offset.copy(), dt=period, **out)
+
+    def _advance(self, simulator, torques):
+        """Command and integrate one control period; true acceleration at its start."""
+        simulator.command(torques)
+        simulator.step()
+        acceleration = simulator.acceleration.copy()
+        for _ in range(self._substeps - 1):
+            simulator.step()
+        return acceleration
+
+
+# --------------------------------------------------------------------------
+# Excitation
+
+
+def washout(acceleration, dt, frequency=DEFAULT_WASHOUT_FREQUENCY):
+    """Acceleration record whose double integral stays near where it started.
+
+    Parameters
+    ----------
+    acceleration : array_like, shape (n, 6)
+        Raw record (e.g. an M-sequence on one axis) [m/s^2, rad/s^2].
+    dt : float
+        Sampling period, s.
+    frequency : float, optional
+        Natural frequency of the critically damped pull, rad/s (0: the record
+        is returned unchanged).
+
+    Returns
+    -------
+    ndarray, shape (n, 6)
+        ``a + w^2 e + 2 w (0 - v)``, ``e`` and ``v`` the pose offset and
+        twist of the integrated result (`ReferenceIntegrator` anchored at
+        rest at its start): the transfer from ``a`` is ``s^2 / (s + w)^2``,
+        and integrating the result reproduces the integrator's bounded pose.
+    """
+    acceleration = np.asarray(acceleration, dtype=float)
+    if frequency <= 0.0:
+        return acceleration.copy()
+    origin = np.zeros(3)
+    integrator = ReferenceIntegrator(ReferenceIntegratorConfig(dt, frequency), origin)
+    anchor = DesiredState(origin, np.eye(3))
+    return np.array([integrator.step(row, anchor).acceleration for row in acceleration])
+
+
+def axis_excitation(n_samples, axis, amplitude, dt, hold_samples=DEFAULT_HOLD_SAMPLES,
+                    order=None, washout_frequency=DEFAULT_WASHOUT_FREQUENCY):
+    """Washed-out M-sequence on one axis, zero on the others.
+
+    Parameters
+    ----------
+    n_samples : int
+        Record length.
+    axis : int
+        Excited axis, 0..5 (surge, sway, heave, roll, pitch, yaw).
+    amplitude : float
+        M-sequence level [m/s^2 or rad/s^2].
+    dt : float
+        Sampling period, s.
+    hold_samples : int, optional
+        Samples per chip.
+    order : int, optional
+        Register order (`hinf_accel.mseq.default_order` by default).
+    washout_frequency : float, optional
+        See `washout`, rad/s.
+
+    Returns
+    -------
+    ndarray, shape (n_samples, 6)
+    """
+    raw = np.zeros((int(n_samples), 6))
+    raw[:, axis] = mseq.excitation(n_samples, amplitude, hold_samples, order)
+    return washout(raw, dt, washout_frequency)
+
+
+# --------------------------------------------------------------------------
+# Single-axis experiments and cross-coupling
+
+
+@dataclasses.dataclass(frozen=True)
+class AxisExperiments:
+    """One single-axis experiment per excited axis, all six outputs recorded.
+
+    Attributes
+    ----------
+    axes : tuple of int
+        Excited axis of each experiment.
+    references : ndarray, shape (experiments, n)
+        Reference of the outermost loop on the excited axis (settle time
+        removed): the identification input.
+    responses : ndarray, shape (experiments, n, 6)
+        Measured acceleration of all six axes.
+    commands : ndarray, shape (experiments, n, 6)
+        Acceleration reference given to the dynamic controller.
+    amplitudes : ndarray, shape (experiments,)
+        M-sequence level of each experiment.
+    dt : float
+        Control period, s.
+    max_pose_offset : ndarray, shape (experiments, 6)
+        Largest ``|pose from home|`` per axis during each experiment [m, rad].
+    """
+
+    axes: tuple
+    references: np.ndarray
+    responses: np.ndarray
+    commands: np.ndarray
+    amplitudes: np.ndarray
+    dt: float
+    max_pose_offset: np.ndarray
+
+    def record(self, axis):
+        """``(u, y)`` of the experiment exciting ``axis``, on that axis."""
+        index = self.axes.index(axis)
+        return self.references[index], self.responses[index, :, axis]
+
+    def cross_coupling(self, nperseg=None):
+        """`hinf_accel.identification.CrossCoupling` (needs all six axes excited)."""
+        if tuple(sorted(self.axes)) != tuple(range(6)):
+            raise ValueError('cross-coupling needs one experiment per axis')
+        order = [self.axes.index(axis) for axis in range(6)]
+        return identification.cross_coupling(self.references[order], self.responses[order],
+                                             self.dt, nperseg)
+
+
+def _run_axis(plant, axis, n_samples, lead, settle, amplitude, hold_samples, order,
+              washout_frequency, compensator):
+    excitation = np.vstack([np.zeros((lead, 6)),
+                            axis_excitation(n_samples + settle, axis, amplitude, plant.dt,
+                                            hold_samples, order, washout_frequency)])
+    record = plant.run_record(excitation, compensator=copy.deepcopy(compensator))
+    keep = slice(lead + settle, None)
+    return (record.loop_reference[keep, axis], record.measured[keep], record.command[keep],
+            np.max(np.abs(record.pose_offset), axis=0))
+
+
+def _pool(jobs):
+    """Worker processes: forkserver on Linux (shared with the solver children), else spawn."""
+    method = ('forkserver' if sys.platform.startswith('linux')
+              and 'forkserver' in multiprocessing.get_all_start_methods() else 'spawn')
+    context = multiprocessing.get_context(method)
+    if method == 'forkserver':
+        # Whoever starts the forkserver fixes its preload: keep the solver's.
+        context.set_forkserver_preload(['control', 'numpy', 'hinf_accel.synthesis',
+                                        'hinf_accel.platform_plant'])
+    return concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context)
+
+
+def single_axis_experiments(plant, duration, amplitudes=DEFAULT_AMPLITUDES,
+                            hold_samples=DEFAULT_HOLD_SAMPLES, order=None, settle_time=0.5,
+                            lead_time=0.5, washout_frequency=DEFAULT_WASHOUT_FREQUENCY,
+                            compensator=None, axes=range(6), jobs=1, progress=None):
+    """Excite one axis at a time with a washed-out M-sequence and record all six.
+
+    Parameters
+    ----------
+    plant : SimulatedPlatformPlant
+        The plant (anything with ``dt`` and ``run_record``).
+    duration : float
+        Length of each kept record, s.
+    amplitudes : float or sequence of float, optional
+        M-sequence level per axis [m/s^2, rad/s^2].
+    hold_samples, order : int, optional
+        M-sequence chip length and register order.
+    settle_time : float, optional
+        Initial part of each excitation dropped (transients), s.
+    lead_time : float, optional
+        Zero reference before the excitation (dropped too), s: a compensator
+        then starts bumplessly from rest, not on a full M-sequence chip.
+    washout_frequency : float, optional
+        See `washout`, rad/s.
+    compensator : hinf_accel.compensator.AccelerationCompensator, optional
+        In the loop (a fresh copy per experiment): identifies ``G'``.
+    axes : iterable of int, optional
+        Axes to excite.
+    jobs : int, optional
+        Experiments run in parallel processes (results do not depend on it).
+    progress : callable, optional
+        Called with the axis name after each experiment.
+
+    Returns
+    -------
+    AxisExperiments
+    """
+    axes = tuple(int(axis) for axis in axes)
+    levels = np.broadcast_to(np.asarray(amplitudes, dtype=float), (6,))
+    n_samples = int(round(duration / plant.dt))
+    settle = int(round(settle_time / plant.dt))
+    lead = int(round(lead_time / plant.dt))
+    arguments = [(plant, axis, n_samples, lead, settle, float(levels[axis]), hold_samples,
+                  order, washout_frequency, compensator) for axis in axes]
+    results = [None] * len(axes)
+    if jobs > 1 and len(axes) > 1:
+        with _pool(min(jobs, len(axes))) as pool, synthesis.single_threaded_children():
+            futures = {pool.submit(_run_axis, *args): index
+                       for index, args in enumerate(arguments)}
+            for future in concurrent.futures.as_completed(futures):
+                index = futures[future]
+                results[index] = future.result()
+                if progress is not None:
+                    progress(AXIS_NAMES[axes[index]])
+    else:
+        for index, args in enumerate(arguments):
+            results[index] = _run_axis(*args)
+            if progress is not None:
+                progress(AXIS_NAMES[axes[index]])
+    references, responses, commands, offsets = (np.array(part) for part in zip(*results))
+    return AxisExperiments(axes=axes, references=references, responses=responses,
+                           commands=commands, amplitudes=levels[list(axes)].copy(),
+                           dt=plant.dt, max_pose_offset=offsets)
+
+
+def cross_coupling_experiment(plant, duration, experiments=None, nperseg=None, **options):
+    """How much the other five axes respond when one axis is excited.
+
+    Parameters
+    ----------
+    plant : SimulatedPlatformPlant
+        The plant.
+    duration : float
+        Length of each single-axis record, s.
+    experiments : AxisExperiments, optional
+        Reuse these records instead of running new ones.
+    nperseg : int, optional
+        Welch segment length.
+    **options
+        Passed to `single_axis_experiments`.
+
+    Returns
+    -------
+    hinf_accel.identification.CrossCoupling
+        ``rms_ratio[k, j]``: RMS of axis ``k`` over RMS of axis ``j`` when
+        ``j`` is excited; ``gain_matrix[k, j]``: peak H1 gain from the
+        reference of ``j`` to the output of ``k`` over the coherent band of
+        the direct response (mixed units: m/s^2 and rad/s^2 per unit).
+    """
+    if experiments is None:
+        experiments = single_axis_experiments(plant, duration, **options)
+    return experiments.cross_coupling(nperseg)

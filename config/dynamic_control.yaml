@@ -1,19 +1,18 @@
 # Dynamic (resolved acceleration) control, seed eq. 3: K_P = omega_n^2, K_D = 2 zeta omega_n.
 #
-# Gains per task axis, chosen for the compliant plant of config/simulator.yaml
-# with one period of actuation delay (parallel_platform.closed_loop.sampled_closed_loop
+# Gains per task axis, for the compliant plant of config/simulator.yaml with one
+# period of actuation delay (parallel_platform.closed_loop.sampled_closed_loop
 # gives the loop's eigenvalues; test/test_simulator.py checks them):
-# - above the transmission modes (57-100 rad/s) the motors decouple from the
-#   structure and the feedback acts on the motor inertia (20 kg m^2) with the
-#   gain of the rigid model's actuator-space inertia in that direction: 29 kg m^2
-#   in heave, 33 in roll/pitch, 130 in yaw, 381 in the surge-pitch and sway-roll
-#   swings. At 25 rad/s on every axis the loop is unstable.
-# - with the motors held, the structure swings on the transmission springs at
-#   12 rad/s; surge and sway gains near 10 rad/s damp that swing best.
-# - the PD baseline uses the heave entry on every joint; below ~17 rad/s it no
-#   longer holds the swing against gravity's negative stiffness (home is an
+# - these gains were first chosen for an earlier layout whose structure swung
+#   on the transmission springs at 12 rad/s (motors held) and went unstable at
+#   25 rad/s on every axis. On the crossed layout of config/platform.yaml the
+#   swing is at 36 rad/s and uniform gains up to 50 rad/s are stable; the
+#   gains were kept, so the identified plants of config/acceleration_feedback.yaml
+#   stay those of a moderate position loop that the H-infinity stage speeds up.
+# - the PD baseline uses the heave entry on every joint; below ~5 rad/s it no
+#   longer holds the platform against gravity's negative stiffness (home is an
 #   unstable equilibrium under constant torques).
-# Resulting slowest closed-loop pole: dynamic -3.5 +- 9.3j, PD -1.1 +- 2.3j [1/s].
+# Resulting slowest closed-loop pole: dynamic -8.1, PD -8.7 +- 10.4j [1/s].
 dynamic_control:
   rate: 1000.0                   # Hz
   natural_frequency: [10.0, 10.0, 20.0, 15.0, 15.0, 10.0]  # rad/s: surge, sway, heave, roll, pitch, yaw

@@ -67,13 +67,14 @@ def test_pd_controller_holds_home_with_gravity_torques(platform):
     assert np.all(controller.joint_inertia > platform.actuator.rotor_inertia)
 
 
-@pytest.mark.parametrize('reference, reason', [
-    (DesiredState(np.array([0.0, 0.0, np.nan]), np.eye(3)), 'non-finite'),
-    (DesiredState(np.array([0.0, 0.0, 0.986]), 2.0 * np.eye(3)), 'not a rotation'),
-    (DesiredState(np.array([0.3, 0.0, 0.986]), np.eye(3)), 'outside the workspace'),
-    (DesiredState(np.array([0.0, 0.0, 0.986]), pin.exp3(np.array([0.0, 0.0, 1.0]))),
-     'orientation is outside'),
+@pytest.mark.parametrize('offset, rotation, reason', [
+    (np.array([0.0, 0.0, np.nan]), np.eye(3), 'non-finite'),
+    (np.zeros(3), 2.0 * np.eye(3), 'not a rotation'),
+    (np.array([0.3, 0.0, 0.0]), np.eye(3), 'outside the workspace'),
+    (np.zeros(3), pin.exp3(np.array([0.0, 0.0, 1.0])), 'orientation is outside'),
 ])
-def test_bad_references_are_rejected(platform, reference, reason):
+def test_bad_references_are_rejected(platform, offset, rotation, reason):
+    """``offset`` is the reference position relative to home [m]."""
+    reference = DesiredState(platform.home_position + offset, rotation)
     with pytest.raises(ReferenceRejected, match=reason):
         check_reference(platform, reference)

@@ -199,6 +199,7 @@ def main(argv=None):
         progress.close()
     else:
         from hinf_accel.platform_plant import SimulatedPlatformPlant
+        from parallel_platform.control import ReferenceRejected
 
         verify = command == 'iterate'
         rounds = arguments.rounds if verify else 1
@@ -207,6 +208,10 @@ def main(argv=None):
             result = workflow.iterate_on_platform(SimulatedPlatformPlant(), rounds=rounds,
                                                   spec=spec, settings=settings, jobs=jobs,
                                                   progress=progress, verify=verify)
+        except ReferenceRejected as error:
+            print(f'hinf_design: under dynamic control alone an experiment left the '
+                  f'workspace ({error}); lower the excitation amplitudes', file=sys.stderr)
+            return 2
         finally:
             progress.close()
         experiments = result.rounds[0].experiments

@@ -39,6 +39,7 @@ import yaml
 from hinf_accel import design, identification, synthesis, two_dof, weights
 from hinf_accel.design import AXIS_NAMES
 from hinf_accel.frequency import response
+from parallel_platform.control import ReferenceRejected
 
 #: Design settings for the platform: a longer solver bound (a loaded machine
 #: must not turn a design into a time-out) and ``G_D`` no faster than 0.35
@@ -46,10 +47,12 @@ from hinf_accel.frequency import response
 #: ``|G_D| <= 0.11`` where the measured model error reaches 100 %, and the
 #: tracking error that model error leaves above the feedback band,
 #: about ``|G_D Delta|``, stays within `DEFAULT_SPEC`.  Measured on the
-#: simulated platform: with 0.5, roll, pitch and yaw ended at 0.29, 0.26
-#: and 0.68 after two rounds (their responses are 0.4-0.5 where ``G_D`` is
-#: 0.2, at 110-150 rad/s); with 0.35 all six axes meet the spec after one.
-#: Heave keeps the seed's 100 rad/s (its crossing is above 400 rad/s).
+#: simulated platform (earlier near-radial layout): with 0.5, roll, pitch and
+#: yaw ended at 0.29, 0.26 and 0.68 after two rounds; with 0.35 all six axes
+#: met the spec after one.  On the crossed layout surge, sway, heave and yaw
+#: meet it after one round, roll and pitch end at 0.34 and 0.30 (see
+#: README).  Heave, surge and sway keep the seed's 100 rad/s (their
+#: crossings are above 300 rad/s).
 PLATFORM_DESIGN_OPTIONS = design.DesignOptions(timeout=90.0, desired_bandwidth_fraction=0.35)
 #: Tracking specification checked after every round: ``|H - G_D| <= 0.25``
 #: from 1 to 150 rad/s on the coherent bins (the seed's band of interest,
@@ -110,7 +113,8 @@ class RoundResult:
     designs : tuple
         New stage per axis designed from this round (None where none).
     failures : tuple
-        Error message per axis whose design failed (None otherwise).
+        Per axis, why its new stage is missing or was dropped: the design
+        failed, the stage was rolled back or not kept (None otherwise).
     identifications : tuple
         `hinf_accel.identification.IdentificationResult` of each axis's
         record of this round (the loop as it was measured).
@@ -236,10 +240,45 @@ def _design_all(records, dt, options_per_axis, progress=None):
             failures.append(None)
         except (synthesis.SynthesisError, weights.WeightError, ValueError) as error:
             designs.append(None)
-            failures.append(f'{type(error).__name__}: {error}')
+            failures.append(f'design failed: {type(error).__name__}: {error}')
         if progress is not None:
             progress(f'design {AXIS_NAMES[axis]}')
     return designs, failures
+
+
+def _roll_back(last, stages, stage_rounds, error):
+    """Drop the stages designed in round ``last``; return ``last`` without them."""
+    message = (f'rolled back: with this stage in the loop (round {last.index + 1}) an '
+               f'experiment left the workspace: {error}')
+    failures = list(last.failures)
+    for axis, new in enumerate(last.designs):
+        if new is not None:
+            stages[axis].pop()
+            stage_rounds[axis].pop()
+            failures[axis] = message
+    return dataclasses.replace(last, designs=(None,) * len(last.designs),
+                               failures=tuple(failures))
+
+
+def _score(round_result):
+    """Worst tracking error of a measured round (what the spec bounds)."""
+    return float(np.nanmax(round_result.tracking_error))
+
+
+def _best_round(results):
+    """Index of the measured round with the smallest worst-axis tracking error."""
+    return int(np.argmin([_score(r) for r in results]))
+
+
+def _not_kept(best, later):
+    """Round ``best`` without its new stages: the rounds after it measured worse."""
+    message = (f'not kept: the stages designed from round {best.index} measured worse '
+               f'(worst max |H - G_D| {min(_score(r) for r in later):.3g} against '
+               f'{_score(best):.3g} in round {best.index}, which is kept)')
+    failures = [message if new is not None else failure
+                for new, failure in zip(best.designs, best.failures)]
+    return dataclasses.replace(best, designs=(None,) * len(best.designs),
+                               failures=tuple(failures))
 
 
 def _identify_all(records, dt):
@@ -287,6 +326,18 @@ def iterate_on_platform(plant, rounds=2, spec=DEFAULT_SPEC, settings=ExperimentS
     Returns
     -------
     WorkflowResult
+        If an experiment with the stages of round ``r`` in the loop leaves
+        the workspace, those stages are dropped (their axes' failure says
+        so) and the iteration ends with the stages measured in round ``r``.
+        Of the measured rounds, the one with the smallest worst-axis
+        tracking error is kept: stages designed after it are dropped (their
+        failure says so) and the result is what that round measured.
+
+    Raises
+    ------
+    parallel_platform.control.ReferenceRejected
+        If an experiment under dynamic control alone (round 0) leaves the
+        workspace: the excitation is too large for the platform.
     """
     from hinf_accel import platform_plant
 
@@ -295,16 +346,28 @@ def iterate_on_platform(plant, rounds=2, spec=DEFAULT_SPEC, settings=ExperimentS
     results = []
     coupling = None
     satisfied = np.zeros(len(AXIS_NAMES), dtype=bool)
+    in_loop = []    # per measured round: (stages, stage_rounds) measured in it
     for index in range(rounds + 1):
+        in_loop.append(([list(chain) for chain in stages], [list(r) for r in stage_rounds]))
         compensator = (design.build_compensator([[s.discrete for s in chain] for chain in stages],
                                                 transition_time=0.0)
                        if any(stages) else None)
-        experiments = platform_plant.single_axis_experiments(
-            plant, settings.duration, settings.amplitudes, settings.hold_samples,
-            settle_time=settings.settle_time, lead_time=settings.lead_time,
-            washout_frequency=settings.washout_frequency, compensator=compensator,
-            jobs=jobs, progress=(None if progress is None else
-                                 (lambda name, i=index: progress(f'round {i}: {name}'))))
+        try:
+            experiments = platform_plant.single_axis_experiments(
+                plant, settings.duration, settings.amplitudes, settings.hold_samples,
+                settle_time=settings.settle_time, lead_time=settings.lead_time,
+                washout_frequency=settings.washout_frequency, compensator=compensator,
+                jobs=jobs, progress=(None if progress is None else
+                                     (lambda name, i=index: progress(f'round {i}: {name}'))))
+        except ReferenceRejected as error:
+            if index == 0:
+                raise
+            # The stages of the last round drove an experiment out of the
+            # workspace: they are never kept. What remains was measured (and
+            # so verified) by the round before.
+            results[-1] = _roll_back(results[-1], stages, stage_rounds, error)
+            satisfied = results[-1].satisfied
+            break
         if index == 0:
             coupling = experiments.cross_coupling()
         records = [experiments.record(axis) for axis in range(len(AXIS_NAMES))]
@@ -333,6 +396,12 @@ def iterate_on_platform(plant, rounds=2, spec=DEFAULT_SPEC, settings=ExperimentS
                                    spectra=spectra))
         if np.all(satisfied) or index == rounds or (not verify and index == rounds - 1):
             break
+    if not any(design_ is not None for design_ in results[-1].designs):
+        best = _best_round(results)
+        if best < len(results) - 1:
+            stages, stage_rounds = in_loop[best]
+            results = results[:best] + [_not_kept(results[best], results[best + 1:])]
+            satisfied = results[-1].satisfied
     source = {'plant': 'parallel_platform simulator (config/simulator.yaml, '
                        'config/dynamic_control.yaml)',
               'plant_settings': dataclasses.asdict(plant.settings),
@@ -642,7 +711,7 @@ def summary_table(result):
             f'{"-" if row["round"] is None else row["round"]:>5} '
             f'{row["tracking_before"]:>8.3f} {row["tracking_after"]:>9.3f}')
         if row['failure']:
-            lines.append(f'       design failed: {row["failure"]}')
+            lines.append(f'       {row["failure"]}')
     rounds = sum(any(d is not None for d in r.designs) for r in result.rounds)
     if not result.verified:
         verdict = (f'not verified ({rounds} design round(s); run again with the new '

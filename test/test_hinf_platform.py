@@ -22,18 +22,6 @@ from parallel_platform.control import ReferenceRejected
 
 AXES = design.AXIS_NAMES
 SETTINGS = workflow.ExperimentSettings()
-#: Validation fits the third-order model class cannot reach on these axes of
-#: the simulated platform (measured, see the xfail reasons).
-MODEL_CLASS_LIMITED = {
-    'surge': 'measured 59 %: the surge-pitch swing of the compliant transmissions '
-             '(closed-loop pole -3.5 +- 9.3j) is followed by a -20 dB/decade roll-off '
-             '(a zero) and the coupled transmission modes at 57 and 88 rad/s; no '
-             'third-order model without zeros follows that',
-    'sway': 'measured 59 %: as surge (sway-roll swing)',
-    'yaw': 'measured 83 %: first-order-like roll-off from 35 rad/s to 200 rad/s with the '
-           'damped yaw transmission mode at 60 rad/s; the third-order model rolls off '
-           'three times as fast',
-}
 
 
 @pytest.fixture(scope='module')
@@ -153,10 +141,7 @@ def test_heave_resonance_within_5_percent_of_the_simulator_mode(plant, designs):
 
 
 @pytest.mark.parametrize('axis', range(len(AXES)), ids=AXES)
-def test_validation_fit_at_least_85_percent(designs, axis, request):
-    if AXES[axis] in MODEL_CLASS_LIMITED:
-        request.applymarker(pytest.mark.xfail(strict=True,
-                                              reason=MODEL_CLASS_LIMITED[AXES[axis]]))
+def test_validation_fit_at_least_85_percent(designs, axis):
     fit = designs[axis].identification.fit_percent
     print(f'{AXES[axis]}: validation fit {fit:.1f} %')
     assert fit >= 85.0
@@ -170,8 +155,10 @@ def test_cross_coupling_is_measured_and_reported(experiments):
     print(np.array2string(100.0 * coupling.rms_ratio, precision=1, suppress_small=True))
     # Heave drives the other axes by no more than noise and a few per cent...
     assert np.all(np.delete(coupling.rms_ratio[:, 2], 2) < 0.15)
-    # ...but surge and sway excite pitch and roll strongly (the swing): the
-    # seed's independence assumption does not hold for them on this platform.
+    # ...but surge and sway excite pitch and roll strongly through the coupled
+    # surge-pitch and sway-roll structural modes (65 rad/s with the motors free):
+    # 1.3 rad/s^2 per m/s^2, i.e. 0.6 m/s^2 at the payload's centre of mass
+    # 0.45 m up. The seed's independence assumption holds only roughly there.
     assert coupling.rms_ratio[4, 0] > 1.0 and coupling.rms_ratio[3, 1] > 1.0
 
 

@@ -100,7 +100,7 @@ def plot_weights(designs, path):
         w_t = stage.complementary_weight
         omega, error, sigma = identification.relative_error(
             stage.identification, weights.WEIGHT_COHERENCE_THRESHOLD)
-        bound = w_t.margin * (error + w_t.confidence * sigma * (1.0 + error))
+        bound = weights.error_bound(error, sigma, w_t.margin, w_t.confidence)
         grid = log_grid(1.0, w_t.pole_frequency, 100)
         axes.loglog(omega, error, '.', markersize=2, color='C0', label='|G/G_m - 1| measured')
         axes.loglog(omega, bound, '-', linewidth=0.6, color='C0', alpha=0.5,

@@ -230,6 +230,26 @@ def _trusted_band_edge(spectral, threshold):
     return float(spectral.omega[trusted[-1]])
 
 
+def error_bound(error, sigma, margin, confidence):
+    """What ``|W_T|`` must cover at each trusted bin (see the module docstring).
+
+    Parameters
+    ----------
+    error : ndarray
+        Measured relative model error ``|G / G_m - 1|``.
+    sigma : ndarray
+        Normalised random error of the H1 magnitude at the same bins.
+    margin, confidence : float
+        As `complementary_weight`.
+
+    Returns
+    -------
+    ndarray
+        ``margin * (|Delta| + confidence * sigma * (1 + |Delta|))``.
+    """
+    return margin * (error + confidence * sigma * (1.0 + error))
+
+
 def complementary_weight(identification, dt=None, margin=1.25, confidence=2.0,
                          coherence_threshold=WEIGHT_COHERENCE_THRESHOLD, order=2):
     """Fit ``W_T`` to the measured relative model error.
@@ -289,7 +309,7 @@ def complementary_weight(identification, dt=None, margin=1.25, confidence=2.0,
     band_edge = _trusted_band_edge(identification.spectral, coherence_threshold)
     keep = omega <= band_edge
     omega, error, sigma = omega[keep], error[keep], sigma[keep]
-    bound = margin * (error + confidence * sigma * (1.0 + error))
+    bound = error_bound(error, sigma, margin, confidence)
     # No information above the band: 100 % error from the edge on.
     omega = np.append(omega, band_edge)
     bound = np.append(bound, 1.0)

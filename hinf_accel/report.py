@@ -7,15 +7,9 @@ import numpy as np
 from hinf_accel import identification, two_dof, weights
 from hinf_accel.design import AXIS_NAMES
 from hinf_accel.frequency import log_grid, response
+from parallel_platform.experiments import headless_pyplot
 
 UNITS = ('m/s^2', 'm/s^2', 'm/s^2', 'rad/s^2', 'rad/s^2', 'rad/s^2')
-
-
-def _pyplot():
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
 
 
 def _model_response(ident, omega):
@@ -39,7 +33,7 @@ def plot_figure8(ident, axis, path,
     coherence_threshold : float, optional
         Bins below it are drawn faint.
     """
-    plt = _pyplot()
+    plt = headless_pyplot()
     spectral = ident.spectral
     omega = spectral.omega
     shown = (omega >= 1.0) & (omega <= 0.9 * np.pi / ident.dt)
@@ -89,7 +83,7 @@ def plot_weights(designs, path):
     path : str or os.PathLike
         PNG file.
     """
-    plt = _pyplot()
+    plt = headless_pyplot()
     figure, grid_axes = plt.subplots(2, 3, figsize=(13.0, 7.5), sharex=True)
     for axis, (axes, stage) in enumerate(zip(grid_axes.ravel(), designs)):
         axes.set_title(AXIS_NAMES[axis], fontsize=9)
@@ -134,7 +128,7 @@ def plot_closed_loop(result, path):
     path : str or os.PathLike
         PNG file.
     """
-    plt = _pyplot()
+    plt = headless_pyplot()
     figure, grid_axes = plt.subplots(2, 3, figsize=(13.0, 7.5), sharex=True, sharey=True)
     bandwidths = result.desired_bandwidths()
     grid = log_grid(1.0, 1000.0, 100)
@@ -180,7 +174,7 @@ def plot_closed_loop(result, path):
 
 def plot_cross_coupling(coupling, path):
     """RMS response of every axis to single-axis excitation, relative to the excited axis."""
-    plt = _pyplot()
+    plt = headless_pyplot()
     figure, axes = plt.subplots(figsize=(6.5, 5.5))
     image = axes.imshow(100.0 * coupling.rms_ratio, cmap='viridis', vmin=0.0, vmax=100.0)
     for row in range(coupling.rms_ratio.shape[0]):

@@ -194,16 +194,9 @@ def step_test(plant=None, design_file=None, levels=experiments.FIGURE7_LEVELS,
                           design_created=design_file.created)
 
 
-def _pyplot():
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
-
-
 def plot_figure10(result, path):
     """Heave acceleration with and without feedback over the reference and ``G_D`` reference."""
-    plt = _pyplot()
+    plt = experiments.headless_pyplot()
     figure, (top, middle, bottom) = plt.subplots(3, 1, figsize=(7.5, 9.0), sharex=True)
     time = result.time
     metrics = result.metrics

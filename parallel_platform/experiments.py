@@ -280,7 +280,8 @@ def figure10(setup, design_path=None):
 # -- plots and table -------------------------------------------------------------------------
 
 
-def _pyplot():
+def headless_pyplot():
+    """``matplotlib.pyplot`` on the file-only Agg backend (imported on first use)."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -289,7 +290,7 @@ def _pyplot():
 
 def plot_figure6(result, path):
     """Endplate height (FK) against time for the reference, PD and dynamic control."""
-    plt = _pyplot()
+    plt = headless_pyplot()
     figure, axis = plt.subplots(figsize=(7.0, 4.5))
     start = result.start_index
     pd_record = result.records['pd']
@@ -315,7 +316,7 @@ def plot_figure6(result, path):
 
 def plot_figure7(result, path):
     """IMU heave acceleration against the reference, and the spectrum of its error rate."""
-    plt = _pyplot()
+    plt = headless_pyplot()
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(7.0, 7.0))
     start = result.start_index
     record = result.record

@@ -246,18 +246,23 @@ def _design_all(records, dt, options_per_axis, progress=None):
     return designs, failures
 
 
+def _without_new_stages(round_result, reason):
+    """``round_result`` with its new stages dropped; ``reason`` is each such axis's failure."""
+    failures = tuple(reason if new is not None else failure
+                     for new, failure in zip(round_result.designs, round_result.failures))
+    return dataclasses.replace(round_result, designs=(None,) * len(round_result.designs),
+                               failures=failures)
+
+
 def _roll_back(last, stages, stage_rounds, error):
     """Drop the stages designed in round ``last``; return ``last`` without them."""
-    message = (f'rolled back: with this stage in the loop (round {last.index + 1}) an '
-               f'experiment left the workspace: {error}')
-    failures = list(last.failures)
     for axis, new in enumerate(last.designs):
         if new is not None:
             stages[axis].pop()
             stage_rounds[axis].pop()
-            failures[axis] = message
-    return dataclasses.replace(last, designs=(None,) * len(last.designs),
-                               failures=tuple(failures))
+    return _without_new_stages(
+        last, f'rolled back: with this stage in the loop (round {last.index + 1}) an '
+              f'experiment left the workspace: {error}')
 
 
 def _score(round_result):
@@ -272,13 +277,10 @@ def _best_round(results):
 
 def _not_kept(best, later):
     """Round ``best`` without its new stages: the rounds after it measured worse."""
-    message = (f'not kept: the stages designed from round {best.index} measured worse '
-               f'(worst max |H - G_D| {min(_score(r) for r in later):.3g} against '
-               f'{_score(best):.3g} in round {best.index}, which is kept)')
-    failures = [message if new is not None else failure
-                for new, failure in zip(best.designs, best.failures)]
-    return dataclasses.replace(best, designs=(None,) * len(best.designs),
-                               failures=tuple(failures))
+    return _without_new_stages(
+        best, f'not kept: the stages designed from round {best.index} measured worse '
+              f'(worst max |H - G_D| {min(_score(r) for r in later):.3g} against '
+              f'{_score(best):.3g} in round {best.index}, which is kept)')
 
 
 def _identify_all(records, dt):
@@ -345,7 +347,6 @@ def iterate_on_platform(plant, rounds=2, spec=DEFAULT_SPEC, settings=ExperimentS
     stage_rounds = [[] for _ in AXIS_NAMES]
     results = []
     coupling = None
-    satisfied = np.zeros(len(AXIS_NAMES), dtype=bool)
     in_loop = []    # per measured round: (stages, stage_rounds) measured in it
     for index in range(rounds + 1):
         in_loop.append(([list(chain) for chain in stages], [list(r) for r in stage_rounds]))
@@ -366,7 +367,6 @@ def iterate_on_platform(plant, rounds=2, spec=DEFAULT_SPEC, settings=ExperimentS
             # workspace: they are never kept. What remains was measured (and
             # so verified) by the round before.
             results[-1] = _roll_back(results[-1], stages, stage_rounds, error)
-            satisfied = results[-1].satisfied
             break
         if index == 0:
             coupling = experiments.cross_coupling()
@@ -401,7 +401,7 @@ def iterate_on_platform(plant, rounds=2, spec=DEFAULT_SPEC, settings=ExperimentS
         if best < len(results) - 1:
             stages, stage_rounds = in_loop[best]
             results = results[:best] + [_not_kept(results[best], results[best + 1:])]
-            satisfied = results[-1].satisfied
+    satisfied = results[-1].satisfied
     source = {'plant': 'parallel_platform simulator (config/simulator.yaml, '
                        'config/dynamic_control.yaml)',
               'plant_settings': dataclasses.asdict(plant.settings),

@@ -192,3 +192,22 @@ class VirtualCutInverseDynamics:
     def close(self):
         """Release the executor."""
         self.executor.close()
+
+
+#: Executor names accepted by :func:`make_leg_executor`.
+LEG_EXECUTORS = ('serial', 'pool')
+
+
+def make_leg_executor(name, platform):
+    """The leg executor called ``name`` (one of :data:`LEG_EXECUTORS`) for ``platform``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name.
+    """
+    if name == 'serial':
+        return SerialLegExecutor(build_leg_chains(platform))
+    if name == 'pool':
+        return ProcessPoolLegExecutor(platform)
+    raise ValueError(f'executor must be one of {", ".join(LEG_EXECUTORS)}, got {name!r}')

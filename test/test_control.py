@@ -3,11 +3,13 @@
 import numpy as np
 import pinocchio as pin
 import pytest
+import yaml
 
 from parallel_platform.control import (check_reference, ControlGains, DesiredState,
                                        JointPDController, pose_error,
                                        ReferenceRejected, ResolvedAccelerationController)
-from parallel_platform.model import load_default_platform
+from parallel_platform.model import default_config_dir, load_default_platform
+from platform_reference import ReferencePlatform
 
 PERIOD = 1e-3
 
@@ -65,6 +67,11 @@ def test_pd_controller_holds_home_with_gravity_torques(platform):
     output = controller.update(home, DesiredState(platform.home_position, np.eye(3)))
     np.testing.assert_allclose(output.actuator_torques, controller.gravity_torques)
     assert np.all(controller.joint_inertia > platform.actuator.rotor_inertia)
+    # The gravity torques themselves, against statics by virtual work computed
+    # from config/platform.yaml with plain numpy (test/platform_reference.py).
+    document = yaml.safe_load((default_config_dir() / 'platform.yaml').read_text())
+    np.testing.assert_allclose(controller.gravity_torques,
+                               ReferencePlatform(document).static_torques(), rtol=1e-7)
 
 
 @pytest.mark.parametrize('offset, rotation, reason', [

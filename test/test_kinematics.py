@@ -134,13 +134,19 @@ def workspace_poses(platform, levels=3):
 
 def test_workspace_has_no_singularity_and_respects_joint_limits(platform, kinematics, legs):
     lower, upper = platform.actuator.angle_limits
-    worst_condition = 0.0
+    worst_condition = worst_angle = 0.0
     for position, rotation in workspace_poses(platform):
         angles = kinematics.crank_angles(position, rotation)
         assert np.all((lower < angles) & (angles < upper))
+        worst_angle = max(worst_angle, np.max(np.abs(angles)))
         jacobian = kinematics.actuator_jacobian(position, rotation, angles)
         worst_condition = max(worst_condition, np.linalg.cond(jacobian))
         for leg in legs:
             leg.configuration(position, rotation)  # raises near a universal-joint singularity
-    # Reported in the README (workspace section); the bound guards against a degraded design.
-    assert worst_condition < 40.0, worst_condition
+    # Reported in the README (workspace section): 9.0 at worst (measured 8.976),
+    # 4.1 at home; the earlier near-radial layout had 24.7 and 11.6.
+    assert 8.9 < worst_condition < 9.05, worst_condition
+    home = np.linalg.cond(kinematics.actuator_jacobian(platform.home_position, np.eye(3)))
+    assert 4.05 < home < 4.15, home
+    # README: crank angles within +-72 deg (measured 71.7).
+    assert 71.5 < np.rad2deg(worst_angle) < 72.0

@@ -9,6 +9,7 @@ import yaml
 
 from hinf_accel import design, mseq, two_dof
 from hinf_accel.synthetic import AxisTruth, SyntheticPlatform
+from hinf_reference import state_space_cost
 
 DT = 1e-3
 TRUTH = AxisTruth(gain=1.0, natural_frequency=100.0, damping_ratio=0.05,
@@ -40,13 +41,30 @@ def test_design_axis_figures(axis_design):
     assert check['tracking_step_error'] < 0.05
     assert check['discrete_mismatch'] < 0.35
     # Sensor noise reaches the command amplified (eq. 8 has no K S term);
-    # recorded so that a regression is visible.
-    assert 1.0 < check['noise_to_command_rms'] < 30.0
+    # recorded so that a regression is visible (measured 2.88).
+    assert 2.6 < check['noise_to_command_rms'] < 3.2
     assert result.sensitivity_weight.bandwidth <= \
         result.complementary_weight.crossover_frequency() * (1.0 + 1e-9)
     assert result.discrete.dt == DT
     assert result.discrete.prewarp_frequency == pytest.approx(
         result.identification.parameters.natural_frequency)
+
+
+def test_cost_by_state_space_agrees_with_the_sweep(axis_design):
+    """J of eq. (8) without a frequency grid (test/hinf_reference.py), two ways."""
+    synthesis = axis_design.synthesis
+    slicot, hamiltonian, poles = state_space_cost(
+        axis_design.identification.model, synthesis.controller,
+        axis_design.complementary_weight.transfer_function(),
+        axis_design.sensitivity_weight.transfer_function(),
+        axis_design.controller.sensor_filter)
+    print(f'J: AB13DD {slicot:.6f}, Hamiltonian {hamiltonian:.6f}, sweep '
+          f'{synthesis.sweep_norm:.6f}, solver gamma {synthesis.gamma:.6f}')
+    assert np.max(poles.real) < 0.0
+    assert hamiltonian == pytest.approx(slicot, rel=1e-5)
+    assert slicot < 1.0
+    assert synthesis.sweep_norm == pytest.approx(slicot, rel=1e-4)
+    assert synthesis.gamma == pytest.approx(slicot, rel=0.02)
 
 
 def test_design_tracks_on_the_true_sampled_plant(axis_design):

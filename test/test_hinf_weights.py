@@ -60,13 +60,21 @@ def test_w_t_shape(case):
     assert abs(w_t.magnitude([w_t.crossover_frequency()])[0] - 1.0) < 1e-6
 
 
-def test_second_order_weight_only_when_it_pays():
-    result = _identify(AxisTruth(extra_mode_frequency=700.0), 0.08)
+@pytest.mark.parametrize('truth, noise_std, expected_order', [
+    # An unmodelled mode at 700 rad/s: the slope-2 weight more than triples the crossing.
+    (AxisTruth(extra_mode_frequency=700.0), 0.08, 2),
+    # Noisy data on a plain axis: the second order does not earn 5 %, first order kept.
+    (AxisTruth(), 0.5, 1),
+], ids=['pays', 'does_not_pay'])
+def test_second_order_weight_only_when_it_pays(truth, noise_std, expected_order):
+    result = _identify(truth, noise_std)
     first = weights.complementary_weight(result, order=1)
     chosen = weights.complementary_weight(result, order=2)
     assert first.order == 1
-    if chosen.order == 2:
-        assert chosen.crossover_frequency() > 1.05 * 0.95 * first.crossover_frequency()
+    assert chosen.order == expected_order
+    if expected_order == 2:
+        assert chosen.crossover_frequency() > 3.0 * first.crossover_frequency()
+        assert len(chosen.zero_frequencies) == 2
     else:
         assert chosen == first
 

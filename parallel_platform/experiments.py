@@ -1,13 +1,16 @@
 """The seed's experiments (Figures 6, 7 and 10) on the simulated platform.
 
-Run ``python -m parallel_platform.experiments [figure6|figure7|figure10|all] [--out DIR]``
-(``make run``). Each experiment writes a PNG and the command prints a
-metrics table.
+Run ``python -m parallel_platform.experiments [figure6|figure7|figure10|all] [--out DIR]
+[--json PATH]`` (``make run``). Each experiment writes a PNG and the command
+prints a metrics table (and with ``--json`` writes the metrics as JSON, which
+``tools/readme_report.py`` turns into the README's tables).
 
 * Figure 6: heave reference +10 m/s^2 for 0.1 s then -10 m/s^2 for 0.1 s;
   endplate height from forward kinematics of the encoder angles (as the seed
   measured it) under plain PD position control and under dynamic control with
-  the same gains.
+  the same gains, and beside it the true endplate height the simulator knows
+  (the encoders read the motor side of the compliant transmission, so the
+  two differ by the transmission's flex).
 * Figure 7: heave reference +5 m/s^2 for 0.2 s then -5 m/s^2 for 0.2 s;
   endplate acceleration measured by the IMU under dynamic control, with the
   vibration of the compliant transmission near the dominant mode and the lag.
@@ -22,6 +25,7 @@ so that they stay inside the +-0.15 m workspace.
 
 import argparse
 from dataclasses import dataclass
+import json
 from pathlib import Path
 import sys
 
@@ -106,14 +110,16 @@ def spectral_peak(signal, period, band=SPECTRUM_BAND, padding=16, window=True):
 
 
 def position_metrics(record, start_index):
-    """Heave tracking metrics of a Figure 6 run (FK height, as the seed measured).
+    """Heave tracking metrics of a Figure 6 run, FK height (as the seed measured) and true.
 
     Returns
     -------
     dict
-        ``peak_error`` [m] (FK height minus reference, from the first step
-        on), ``lag`` [s] (:func:`best_lag`), ``overshoot`` [fraction of the
-        travel] above the final reference, ``true_peak_error`` [m] (true pose).
+        ``peak_error`` [m] (FK height of the encoder angles minus reference,
+        from the first step on), ``lag`` [s] (:func:`best_lag`),
+        ``overshoot`` [fraction of the travel] above the final reference;
+        ``true_peak_error``, ``true_lag`` and ``true_overshoot`` the same for
+        the true endplate height of the simulator.
     """
     reference = record.reference_position[start_index:, 2]
     measured = record.fk_position[start_index:, 2]
@@ -122,9 +128,11 @@ def position_metrics(record, start_index):
     travel = reference[-1] - reference[0]
     return {
         'peak_error': float(np.max(np.abs(measured - reference))),
-        'true_peak_error': float(np.max(np.abs(true - reference))),
         'lag': best_lag(measured - reference[0], reference - reference[0], period),
         'overshoot': float(max(0.0, (np.max(measured) - reference[-1]) / travel)),
+        'true_peak_error': float(np.max(np.abs(true - reference))),
+        'true_lag': best_lag(true - reference[0], reference - reference[0], period),
+        'true_overshoot': float(max(0.0, (np.max(true) - reference[-1]) / travel)),
     }
 
 
@@ -289,7 +297,7 @@ def headless_pyplot():
 
 
 def plot_figure6(result, path):
-    """Endplate height (FK) against time for the reference, PD and dynamic control."""
+    """Endplate height against time: reference, PD and dynamic control, FK and true."""
     plt = headless_pyplot()
     figure, axis = plt.subplots(figsize=(7.0, 4.5))
     start = result.start_index
@@ -298,20 +306,35 @@ def plot_figure6(result, path):
     base = pd_record.reference_position[start, 2]
     axis.plot(time, 1e3 * (pd_record.reference_position[start:, 2] - base), 'k--',
               label='reference')
-    for kind, label in (('pd', 'PD position control'), ('dynamic', 'dynamic control')):
+    cases = (('C0', 'pd', 'PD position control'), ('C1', 'dynamic', 'dynamic control'))
+    for colour, kind, label in cases:
         record = result.records[kind]
         metrics = result.metrics[kind]
-        axis.plot(time, 1e3 * (record.fk_position[start:, 2] - base),
-                  label=f'{label} (peak error {1e3 * metrics["peak_error"]:.1f} mm, '
-                        f'lag {1e3 * metrics["lag"]:.0f} ms)')
+        axis.plot(time, 1e3 * (record.fk_position[start:, 2] - base), color=colour,
+                  label=f'{label}, encoder FK (peak error {1e3 * metrics["peak_error"]:.1f} '
+                        f'mm, lag {1e3 * metrics["lag"]:.0f} ms)')
+        axis.plot(time, 1e3 * (record.true_position[start:, 2] - base), color=colour,
+                  linestyle=':', label=f'{label}, true endplate (peak error '
+                                       f'{1e3 * metrics["true_peak_error"]:.1f} mm)')
+    ratios = figure6_ratios(result)
+    axis.text(0.02, 0.97, f'PD / dynamic peak error: {ratios["fk"]:.1f}x (encoder FK), '
+                          f'{ratios["true"]:.1f}x (true)', transform=axis.transAxes,
+              verticalalignment='top', fontsize=8)
     axis.set_xlabel('time [s]')
-    axis.set_ylabel('endplate height (forward kinematics) [mm]')
+    axis.set_ylabel('endplate height [mm]')
     axis.set_title('Figure 6: vertical motion, +-10 m/s^2 for 0.1 s each')
     axis.grid(True, alpha=0.3)
-    axis.legend(loc='lower right')
+    axis.legend(loc='lower right', fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
+
+
+def figure6_ratios(result):
+    """PD over dynamic peak position error, ``'fk'`` (encoder FK, the seed's) and ``'true'``."""
+    pd_metrics, dynamic = result.metrics['pd'], result.metrics['dynamic']
+    return {'fk': pd_metrics['peak_error'] / dynamic['peak_error'],
+            'true': pd_metrics['true_peak_error'] / dynamic['true_peak_error']}
 
 
 def plot_figure7(result, path):
@@ -348,26 +371,49 @@ def plot_figure7(result, path):
 
 
 def metrics_table(figure6_result=None, figure7_result=None):
-    """The metrics as a plain-text table (one row per run)."""
-    header = (f'{"experiment":<10} {"controller":<10} {"peak pos err":>13} {"lag":>8} '
-              f'{"overshoot":>10} {"acc RMS err":>12} {"vib. peak":>10} {"mode":>8}')
+    """The metrics as a plain-text table (one row per run; Figure 6 twice: FK and true)."""
+    header = (f'{"experiment":<10} {"controller":<10} {"position":<11} {"peak pos err":>13} '
+              f'{"lag":>8} {"overshoot":>10} {"acc RMS err":>12} {"vib. peak":>10} '
+              f'{"mode":>8}')
     lines = [header, '-' * len(header)]
     if figure6_result is not None:
         for kind in ('pd', 'dynamic'):
             metrics = figure6_result.metrics[kind]
-            lines.append(f'{"figure 6":<10} {kind:<10} {1e3 * metrics["peak_error"]:>10.2f} mm '
-                         f'{1e3 * metrics["lag"]:>5.1f} ms {100 * metrics["overshoot"]:>8.1f} % '
-                         f'{"-":>12} {"-":>10} {"-":>8}')
-        ratio = (figure6_result.metrics['pd']['peak_error']
-                 / figure6_result.metrics['dynamic']['peak_error'])
-        lines.append(f'{"":<10} PD / dynamic peak position error: {ratio:.1f}x')
+            for measure, prefix in (('encoder FK', ''), ('true', 'true_')):
+                lines.append(f'{"figure 6":<10} {kind:<10} {measure:<11} '
+                             f'{1e3 * metrics[prefix + "peak_error"]:>10.2f} mm '
+                             f'{1e3 * metrics[prefix + "lag"]:>5.1f} ms '
+                             f'{100 * metrics[prefix + "overshoot"]:>8.1f} % '
+                             f'{"-":>12} {"-":>10} {"-":>8}')
+        ratios = figure6_ratios(figure6_result)
+        lines.append(f'{"":<10} PD / dynamic peak position error: {ratios["fk"]:.1f}x '
+                     f'(encoder FK, as the seed), {ratios["true"]:.1f}x (true endplate)')
     if figure7_result is not None:
         metrics = figure7_result.metrics
-        lines.append(f'{"figure 7":<10} {"dynamic":<10} {"-":>13} '
+        lines.append(f'{"figure 7":<10} {"dynamic":<10} {"IMU":<11} {"-":>13} '
                      f'{1e3 * metrics["lag"]:>5.1f} ms {"-":>10} '
                      f'{metrics["rms_error"]:>6.2f} m/s^2 {metrics["spectral_peak"]:>4.0f} rad/s '
                      f'{metrics["dominant_mode"]:>4.0f} rad/s')
     return '\n'.join(lines)
+
+
+def metrics_document(figure6_result=None, figure7_result=None, figure10_result=None):
+    """The metrics of the experiments that ran, as plain JSON-ready data (SI units)."""
+    document = {}
+    if figure6_result is not None:
+        document['figure6'] = {kind: dict(figure6_result.metrics[kind])
+                               for kind in ('pd', 'dynamic')}
+        document['figure6']['ratio'] = figure6_ratios(figure6_result)
+    if figure7_result is not None:
+        document['figure7'] = {key: value for key, value in figure7_result.metrics.items()
+                               if key != 'spectrum'}
+    if figure10_result is not None:
+        document['figure10'] = {
+            'metrics': figure10_result.metrics,
+            'mode_frequency': figure10_result.mode_frequency,
+            'desired_bandwidth': figure10_result.desired_bandwidth,
+            'design_created': figure10_result.design_created}
+    return document
 
 
 # -- command line ----------------------------------------------------------------------------
@@ -386,6 +432,8 @@ def _parser():
     parser.add_argument('--platform', type=Path, help='platform YAML (default: config/)')
     parser.add_argument('--simulator', type=Path, help='simulator YAML (default: config/)')
     parser.add_argument('--control', type=Path, help='dynamic control YAML (default: config/)')
+    parser.add_argument('--json', type=Path,
+                        help='also write the metrics to this JSON file')
     parser.add_argument('--design', type=Path,
                         help='acceleration feedback design file for figure 10 '
                              '(default: config/acceleration_feedback.yaml)')
@@ -432,6 +480,10 @@ def main(argv=None):
         print(metrics_table(figure6_result, figure7_result))
     if figure10_result is not None:
         print(table10(figure10_result))
+    if arguments.json:
+        document = metrics_document(figure6_result, figure7_result, figure10_result)
+        arguments.json.write_text(json.dumps(document, indent=2, sort_keys=True) + '\n')
+        print(f'wrote {arguments.json}')
     sys.stdout.flush()
     return 0
 

@@ -1,5 +1,7 @@
 """The seed's Figures 6 and 7 reproduced on the simulated platform, and the CLI."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -39,6 +41,21 @@ def test_figure6_dynamic_control_beats_pd_position_control_by_5x(figure6_result)
         travel = record.reference_position[-1, 2] - record.reference_position[0, 2]
         assert travel == pytest.approx(0.1, rel=1e-9)
         assert abs(record.fk_position[-1, 2] - record.reference_position[-1, 2]) < 2e-3
+
+
+def test_figure6_reported_both_ways(figure6_result):
+    """README: 15.1x on the encoder FK height (the seed's measure), 5.4x on the true height."""
+    ratios = experiments.figure6_ratios(figure6_result)
+    assert 14.9 < ratios['fk'] < 15.3, ratios
+    assert 5.3 < ratios['true'] < 5.5, ratios
+    pd_metrics, dynamic = figure6_result.metrics['pd'], figure6_result.metrics['dynamic']
+    assert pd_metrics['peak_error'] == pytest.approx(15.2e-3, abs=0.1e-3)
+    assert dynamic['peak_error'] == pytest.approx(1.01e-3, abs=0.02e-3)
+    # The true endplate flexes on the transmission: it lags and errs more than the FK.
+    assert dynamic['true_peak_error'] == pytest.approx(3.39e-3, abs=0.05e-3)
+    assert dynamic['true_lag'] > dynamic['lag']
+    table = experiments.metrics_table(figure6_result)
+    assert '15.1x (encoder FK' in table and '5.4x (true' in table
 
 
 def test_figure7_vibration_sits_at_the_dominant_mode(figure7_result):
@@ -89,11 +106,15 @@ def test_spectral_peak_of_a_damped_ringing():
 
 
 def test_command_line_writes_the_plots_and_the_table(tmp_path, capsys):
-    assert experiments.main(['figure7', '--out', str(tmp_path)]) == 0
+    path = tmp_path / 'metrics.json'
+    assert experiments.main(['figure7', '--out', str(tmp_path), '--json', str(path)]) == 0
     output = capsys.readouterr().out
     assert (tmp_path / 'figure7_endplate_acceleration.png').stat().st_size > 10_000
     assert not (tmp_path / 'figure6_vertical_position.png').exists()
     assert 'figure 7' in output and 'rad/s' in output
+    document = json.loads(path.read_text())
+    assert set(document) == {'figure7'}
+    assert document['figure7']['rms_error'] > 0.5
 
 
 def test_command_line_rejects_an_unknown_experiment(capsys):

@@ -1,6 +1,8 @@
 """Real-time factor of the simulated platform, alone and in the closed loop.
 
-Run: ``make bench`` or ``.venv/bin/python bench/bench_simulator.py [--seconds S]``.
+Run: ``make bench`` or ``.venv/bin/python bench/bench_simulator.py [--seconds S]
+[--json PATH]`` (``--json`` also writes the rows, with the machine's CPU count
+and load average, for ``tools/readme_report.py``).
 
 * Simulator alone at the default rates (config/simulator.yaml): simulated
   seconds per wall second, and the wall time of one integration step
@@ -14,6 +16,10 @@ graph can run it live next to the controller.
 """
 
 import argparse
+import json
+import os
+from pathlib import Path
+import platform as host
 import time
 
 import numpy as np
@@ -80,7 +86,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=4.0,
                         help='simulated seconds per measurement (default 4)')
+    parser.add_argument('--json', type=Path, help='also write the rows to this JSON file')
     arguments = parser.parse_args(argv)
+    load_before = os.getloadavg()
     platform = load_default_platform()
     config = load_default_simulator_config()
     control_config = load_default_dynamic_control_config()
@@ -92,20 +100,33 @@ def main(argv=None):
     print(header)
     print('-' * len(header))
     rows = []
-    for name, variant in (('simulator alone, default (flexible)', config),
-                          ('simulator alone, ideal rigid', config.ideal())):
+    results = {}
+    for key, name, variant in (('flexible', 'simulator alone, default (flexible)', config),
+                               ('rigid', 'simulator alone, ideal rigid', config.ideal())):
         durations, factor, simulator = time_simulator(platform, variant, control_config.rate,
                                                       arguments.seconds)
         median, p99 = summary(durations)
         rows.append((name, factor))
+        results[key] = {'real_time_factor': factor, 'step_median_us': median,
+                        'step_p99_us': p99}
         print(f'{name + " (per step)":<44} {factor:>15.2f}x {median:>12.1f} {p99:>10.1f}')
     durations, controller_durations, factor = time_closed_loop(platform, config, control_config,
                                                                arguments.seconds)
     median, p99 = summary(durations)
     print(f'{"closed loop (per control period)":<44} {factor:>15.2f}x {median:>12.1f} '
           f'{p99:>10.1f}')
+    results['closed_loop'] = {'real_time_factor': factor, 'period_median_us': median,
+                              'period_p99_us': p99}
     median, p99 = summary(controller_durations)
     print(f'{"  of which controller.update":<44} {"":>16} {median:>12.1f} {p99:>10.1f}')
+    results['closed_loop'].update(controller_median_us=median, controller_p99_us=p99)
+    if arguments.json:
+        document = {'simulator': results, 'seconds': arguments.seconds,
+                    'machine': {'cpus': os.cpu_count(), 'processor': host.processor()
+                                or host.machine(), 'load_average_before': load_before[0],
+                                'load_average_after': os.getloadavg()[0]}}
+        arguments.json.write_text(json.dumps(document, indent=2) + '\n')
+        print(f'wrote {arguments.json}')
     factor = rows[0][1]
     verdict = 'meets' if factor >= TARGET_REAL_TIME_FACTOR else 'MISSES'
     print(f'default simulator {verdict} the {TARGET_REAL_TIME_FACTOR:g}x real-time target '

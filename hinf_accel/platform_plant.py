@@ -75,12 +75,11 @@ import multiprocessing
 import sys
 
 import numpy as np
-from scipy import signal
 
 from hinf_accel import identification, mseq, synthesis
 from hinf_accel.design import AXIS_NAMES
-from parallel_platform.closed_loop import (build_controller, imu_acceleration_in_base,
-                                           load_default_dynamic_control_config)
+from hinf_accel.measurement import ImuMeasurement
+from parallel_platform.closed_loop import build_controller, load_default_dynamic_control_config
 from parallel_platform.control import check_reference, DesiredState, pose_error
 from parallel_platform.model import load_default_platform
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
@@ -180,94 +179,6 @@ class PlantRecord:
     motor_torques: np.ndarray
     accelerometer_offset: np.ndarray
     dt: float
-
-
-class GyroDifferentiator:
-    """Angular acceleration from gyro rates: backward difference, Butterworth low-pass.
-
-    The angular-axis measurement of the plant identified here; a run-time
-    measurement of the angular axes should use the same filter (cutoff in
-    the design file's ``provenance.source.plant_settings``), or the
-    compensator sees another plant than the one it was designed for.
-
-    Parameters
-    ----------
-    period : float
-        Sample period of the rates, s.
-    cutoff : float
-        Corner of the second-order Butterworth low-pass, rad/s (below the
-        Nyquist frequency).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> differentiator = GyroDifferentiator(1e-3, 300.0)
-    >>> rates = [differentiator.update(np.full(3, 2e-3 * k)) for k in range(200)]
-    >>> np.round(rates[-1], 6).tolist()       # a ramp of 2 rad/s^2
-    [2.0, 2.0, 2.0]
-    """
-
-    def __init__(self, period, cutoff):
-        nyquist = np.pi / period
-        if not 0.0 < cutoff < nyquist:
-            raise ValueError(f'angular_filter_frequency must be in (0, {nyquist:.4g}) rad/s')
-        self.b, self.a = signal.butter(2, cutoff / nyquist)
-        self.period = period
-        self.previous = None
-        self.state = np.zeros((2, 3))
-
-    def update(self, rate):
-        """Filtered ``d rate / dt`` for one new sample, shape (3,)."""
-        if self.previous is None:
-            self.previous = rate.copy()
-        difference = (rate - self.previous) / self.period
-        self.previous = rate.copy()
-        # Direct form II transposed.
-        b, a, state = self.b, self.a, self.state
-        output = b[0] * difference + state[0]
-        state[0] = b[1] * difference - a[1] * output + state[1]
-        state[1] = b[2] * difference - a[2] * output
-        return output
-
-
-class _Measurement:
-    """IMU sample plus forward-kinematics orientation -> the six measured accelerations."""
-
-    def __init__(self, simulator_config, gravity, settings):
-        imu = simulator_config.imu
-        self.mounting_rotation = np.asarray(imu.mounting_rotation, dtype=float)
-        self.mounting_position = np.asarray(imu.mounting_position, dtype=float)
-        self.gravity = np.asarray(gravity, dtype=float)
-        self.filter = GyroDifferentiator(1.0 / imu.rate, settings.angular_filter_frequency)
-        self.offset = np.zeros(3)
-        self._tare = []
-
-    def collect_tare(self, sample, rotation):
-        """Remember the offset of one sample taken at rest (true specific force ``-R^T g``)."""
-        sensor = rotation @ self.mounting_rotation
-        self._tare.append(sample.specific_force + sensor.T @ self.gravity)
-
-    def finish_tare(self):
-        if self._tare:
-            self.offset = np.mean(self._tare, axis=0)
-        self._tare = []
-
-    def linear(self, sample, rotation):
-        """Sensor-point acceleration, base frame, gravity and tared offset removed."""
-        force = sample.specific_force - self.offset
-        return imu_acceleration_in_base(force[np.newaxis], sample.angular_velocity[np.newaxis],
-                                        rotation[np.newaxis], self.mounting_rotation,
-                                        self.gravity)[0]
-
-    def update(self, sample, rotation):
-        """Measured ``[dv/dt, dw/dt]`` of the endplate origin, base frame."""
-        linear = self.linear(sample, rotation)
-        rate = rotation @ self.mounting_rotation @ sample.angular_velocity
-        angular = self.filter.update(rate)
-        if np.any(self.mounting_position):
-            lever = rotation @ self.mounting_position
-            linear = linear - np.cross(angular, lever) - np.cross(rate, np.cross(rate, lever))
-        return np.concatenate([linear, angular])
 
 
 class SimulatedPlatformPlant:
@@ -382,7 +293,8 @@ class SimulatedPlatformPlant:
         simulator.reset(self.start_position, self.start_rotation)
         controller = build_controller(platform, self.control_config)
         controller.reset(simulator.encoder_angles(), self.start_position, self.start_rotation)
-        measurement = _Measurement(self.simulator_config, platform.gravity, settings)
+        measurement = ImuMeasurement.from_simulator_config(
+            self.simulator_config, platform.gravity, settings.angular_filter_frequency)
         integrator_config = ReferenceIntegratorConfig(period)
         user = ReferenceIntegrator(integrator_config, self.start_position, self.start_rotation)
         commanded = ReferenceIntegrator(integrator_config, self.start_position,
@@ -402,11 +314,13 @@ class SimulatedPlatformPlant:
             if sample.time > last_time:
                 last_time = sample.time
                 if settings.tare_accelerometer and step >= tare_from:
-                    measurement.collect_tare(sample, output.rotation)
-                latest = measurement.update(sample, output.rotation)
+                    measurement.collect_tare(sample.specific_force, output.rotation)
+                latest = measurement.update(sample.specific_force, sample.angular_velocity,
+                                            output.rotation)
         if settings.tare_accelerometer and rest_steps:
             measurement.finish_tare()
-            latest[:3] = measurement.linear(sample, output.rotation)
+            latest[:3] = measurement.linear(sample.specific_force, sample.angular_velocity,
+                                            output.rotation)
         latest_time = last_time - simulator.time
 
         count = len(reference)
@@ -449,7 +363,8 @@ class SimulatedPlatformPlant:
             fresh = sample.time > last_time
             if fresh:
                 last_time = sample.time
-                latest = measurement.update(sample, output.rotation)
+                latest = measurement.update(sample.specific_force, sample.angular_velocity,
+                                            output.rotation)
                 latest_time = sample.time - start_time
         return PlantRecord(time=np.arange(count) * period, reference=reference.copy(),
                            measurement_time=measurement_time, fresh=fresh_flags,

@@ -512,6 +512,7 @@ class PlatformSimulator:
     """
 
     def __init__(self, platform, config=None, position=None, rotation=None):
+        self.brake_engaged = False
         self.platform = platform
         self.config = config = config or load_default_simulator_config()
         self.timestep = 1.0 / config.rate
@@ -610,6 +611,8 @@ class PlatformSimulator:
     def reset(self, position=None, rotation=None):
         """Put the endplate at rest at a pose, held by the motors; time and noise restart.
 
+        The holding brakes are released (see :meth:`set_brake`).
+
         Home is an unstable equilibrium under constant motor torques (gravity's
         geometric stiffness is negative in five directions), so without a
         controller the platform slowly falls away from it.
@@ -625,6 +628,7 @@ class PlatformSimulator:
         else:
             self.motor_angles = crank
         self.motor_velocities = np.zeros(self._leg_count)
+        self.brake_engaged = False
         self.applied_torques = self.holding_torques.copy()
         self._pending = deque()
         self.step_count = 0
@@ -713,6 +717,34 @@ class PlatformSimulator:
 
     # -- commands and time -------------------------------------------------------------------
 
+    def set_brake(self, engaged):
+        """Engage (True) or release (False) the six motor holding brakes, from now on.
+
+        An ideal holding brake on each motor shaft. With the compliant
+        transmission the motor shafts are held: their velocities are set to
+        zero at engagement and stay zero, their angles stay fixed, whatever
+        the motor torque (the brake takes it); the structure still moves on
+        the transmission springs, which the brake does not hold. With a rigid
+        transmission the actuator joints themselves are held; with all six
+        held the closed chain has no mobility, so the whole platform is at
+        rest: every velocity is set to zero and the configuration stays fixed
+        (the endplate acceleration reads zero, the IMU gravity only). The
+        brake engages instantly, at any speed: the drive supervisor engages
+        it at rest, or where lowering is impossible. Released, the dynamics
+        are exactly those without the brake.
+
+        Parameters
+        ----------
+        engaged : bool
+        """
+        engaged = bool(engaged)
+        if engaged and not self.brake_engaged:
+            if self.compliant:
+                self.motor_velocities = np.zeros(self._leg_count)
+            else:
+                self.v = np.zeros(self.model.nv)
+        self.brake_engaged = engaged
+
     def command(self, motor_torques):
         """Give motor torques [N m]; they act from ``time + delay`` until the next command.
 
@@ -731,6 +763,12 @@ class PlatformSimulator:
         while pending and pending[0][0] <= self.step_count:
             self.applied_torques = pending.popleft()[1]
         accelerations, motor_accelerations = self._evaluate()
+        if self.brake_engaged:
+            if self.compliant:
+                motor_accelerations = np.zeros(self._leg_count)
+            else:
+                accelerations = np.zeros(self.model.nv)
+                self.acceleration = np.zeros(6)
         if self.step_count % self.imu_interval == 0:
             self._sample_imu()
         dt = self.timestep

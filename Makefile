@@ -4,6 +4,7 @@
 #   make run [ARGS="..."]         run the experiments (python -m parallel_platform.experiments)
 #   make test [PYTEST_ARGS="..."] run the test suite
 #   make bench                    run every bench/*.py script in turn
+#   make report [REPORT_ARGS=...] regenerate the README's figures (tools/readme_report.py)
 #   make clean                    remove .venv and build/test leftovers
 
 PYTHON = python3
@@ -22,7 +23,7 @@ TEST_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_STATIC_PEERS= \
 	ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) PYTHONHASHSEED=0 MPLBACKEND=Agg
 RUN_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=$(RUN_DISCOVERY_RANGE) ROS_DOMAIN_ID=$(ROS_DOMAIN_ID)
 
-.PHONY: run test bench clean
+.PHONY: run test bench report clean
 
 run: $(VENV)/.stamp
 	$(RUN_ENV) $(VPY) -m parallel_platform.experiments $(ARGS)
@@ -36,6 +37,10 @@ bench: $(VENV)/.stamp
 		echo ">>> $$f"; \
 		$(TEST_ENV) PYTHONPATH="$$(pwd)$${PYTHONPATH:+:$$PYTHONPATH}" $(VPY) "$$f"; \
 	done
+
+REPORT_ARGS =
+report: $(VENV)/.stamp
+	$(TEST_ENV) $(VPY) tools/readme_report.py $(REPORT_ARGS)
 
 $(VENV)/.stamp: requirements.lock
 	$(PYTHON) -m venv $(VENV)

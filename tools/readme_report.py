@@ -121,11 +121,12 @@ def workspace_block(levels=(3, 5)):
     figures = workspace_figures(levels)
     rows = ['| figure | value | pinned by |', '| --- | ---: | --- |']
     for level, grid in figures['grids'].items():
+        pinned = '`test_kinematics.py::test_workspace_...`' if level == 3 else 'report only'
         rows.append(f'| largest crank angle, {level}^6 = {level ** 6} poses | '
                     f'{grid["angle"]:.1f} deg (limit {figures["angle_limit"]:.0f}) | '
-                    '`test_kinematics.py::test_workspace_...` (3^6) |')
+                    f'{pinned} |')
         rows.append(f'| worst cond(S), {level}^6 poses | {grid["condition"]:.2f} | '
-                    '`test_kinematics.py::test_workspace_...` (3^6) |')
+                    f'{pinned} |')
     rows += [f'| cond(S) at home | {figures["home_condition"]:.2f} | '
              '`test_kinematics.py::test_workspace_...` |',
              f'| static torque at home, per actuator | {figures["static"]:.1f} N m | '
@@ -373,11 +374,12 @@ def dynamic_control_block(cycles, path=None):
 
 def replace_block(text, name, body):
     """``text`` with the block ``name`` replaced; ``None`` when its markers are missing."""
-    pattern = re.compile(rf'(<!-- report:{re.escape(name)} -->\n).*?(\n<!-- /report:'
-                         rf'{re.escape(name)} -->)', re.DOTALL)
+    pattern = re.compile(rf'<!-- report:{re.escape(name)} -->.*?<!-- /report:'
+                         rf'{re.escape(name)} -->', re.DOTALL)
     if not pattern.search(text):
         return None
-    return pattern.sub(lambda match: match.group(1) + body + match.group(2), text, count=1)
+    block = f'<!-- report:{name} -->\n{body}\n<!-- /report:{name} -->'
+    return pattern.sub(lambda match: block, text, count=1)
 
 
 def main(argv=None):
@@ -388,8 +390,6 @@ def main(argv=None):
     parser.add_argument('--skip-bench', action='store_true', help='leave the timing blocks')
     parser.add_argument('--time-hinf-design', action='store_true',
                         help='also time a full hinf_design run (about 1-3 min)')
-    parser.add_argument('--fine-grid', action='store_true',
-                        help='also scan the 5^6 workspace grid (about a minute)')
     parser.add_argument('--simulator-seconds', type=float, default=4.0)
     parser.add_argument('--cycles', type=int, default=5000)
     parser.add_argument('--dynamic-control-json', type=Path,
@@ -405,7 +405,7 @@ def main(argv=None):
         return cache['experiments']
 
     blocks = {
-        'workspace': lambda: workspace_block((3, 5) if arguments.fine_grid else (3,)),
+        'workspace': workspace_block,
         'stability': stability_block,
         'experiments': lambda: experiments_block(experiments('experiments')),
         'figure10': lambda: figure10_block(experiments('figure10')),

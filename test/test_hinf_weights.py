@@ -60,20 +60,22 @@ def test_w_t_shape(case):
     assert abs(w_t.magnitude([w_t.crossover_frequency()])[0] - 1.0) < 1e-6
 
 
-@pytest.mark.parametrize('truth, noise_std, expected_order', [
+@pytest.mark.parametrize('truth, noise_std, expected_order, least_gain', [
     # An unmodelled mode at 700 rad/s: the slope-2 weight more than triples the crossing.
-    (AxisTruth(extra_mode_frequency=700.0), 0.08, 2),
-    # Noisy data on a plain axis: the second order does not earn 5 %, first order kept.
-    (AxisTruth(), 0.5, 1),
-], ids=['pays', 'does_not_pay'])
-def test_second_order_weight_only_when_it_pays(truth, noise_std, expected_order):
+    (AxisTruth(extra_mode_frequency=700.0), 0.08, 2, 3.0),
+    # A plain axis whose best second-order crossing is 6.1 % above the first order's.
+    (AxisTruth(), 0.2, 2, 1.0),
+    # The same axis, other noise: second order only 3.2 % better, so first order kept.
+    (AxisTruth(), 0.15, 1, None),
+], ids=['pays', 'pays_barely', 'does_not_pay'])
+def test_second_order_weight_only_when_it_pays(truth, noise_std, expected_order, least_gain):
     result = _identify(truth, noise_std)
     first = weights.complementary_weight(result, order=1)
     chosen = weights.complementary_weight(result, order=2)
     assert first.order == 1
     assert chosen.order == expected_order
     if expected_order == 2:
-        assert chosen.crossover_frequency() > 3.0 * first.crossover_frequency()
+        assert chosen.crossover_frequency() > least_gain * first.crossover_frequency()
         assert len(chosen.zero_frequencies) == 2
     else:
         assert chosen == first

@@ -256,15 +256,18 @@ def hinf_design_block():
     mode = SimulatedPlatformPlant().dominant_mode().frequency
     heave = document['axes'][2]['stages'][0]['model']['natural_frequency']
     rows.append('')
-    rows.append(f'Design file of {document["created"][:10]}, {len(rounds) - 1} verified '
-                f'round(s). Heave resonance identified at {heave:.1f} rad/s against the '
-                f"simulator's {mode:.1f} rad/s dominant mode "
-                f'({100 * abs(heave / mode - 1.0):.1f} %).')
+    rows.append(textwrap.fill(
+        f'Design file of {document["created"][:10]}, {len(rounds) - 1} verified round(s). '
+        f"Heave resonance identified at {heave:.1f} rad/s against the simulator's "
+        f'{mode:.1f} rad/s dominant mode ({100 * abs(heave / mode - 1.0):.1f} %).', width=88))
     return '\n'.join(rows)
 
 
 def cross_coupling_block():
-    ratio = np.array(_design_document()['provenance']['cross_coupling_rms_ratio'])
+    document = _design_document()
+    ratio = np.array(document['provenance']['cross_coupling_rms_ratio'])
+    surge, sway = (document['axes'][axis]['stages'][0]['model']['natural_frequency']
+                   for axis in (0, 1))
     # Rows: responding axis; columns: excited axis.
     off = ratio - np.diag(np.diag(ratio))
     heave_drives = off[:, 2]
@@ -275,8 +278,9 @@ def cross_coupling_block():
              f'the largest drive into heave is {100 * into_heave.max():.1f} % from '
              f'{AXES[int(np.argmax(into_heave))]}; surge drives pitch\n  by '
              f'{ratio[4, 0]:.2f} rad/s^2 per m/s^2 and sway drives roll by {ratio[3, 1]:.2f}, '
-             'through the coupled\n  surge-pitch and sway-roll structural modes (57-65 rad/s), '
-             "so the seed's\n  independent SISO axes are an approximation there.",
+             'through the coupled\n  surge-pitch and sway-roll structural modes (identified '
+             f"at {surge:.1f} and {sway:.1f} rad/s),\n  so the seed's independent SISO axes are "
+             'an approximation there.',
              '',
              '  | response \\ excited | ' + ' | '.join(AXES) + ' |',
              '  | --- |' + ' ---: |' * 6]

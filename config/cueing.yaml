@@ -1,0 +1,80 @@
+# Classical washout motion cueing (parallel_platform/driving/cueing.py): vehicle
+# specific force and angular velocity (vehicle frame: x forward, y left, z up;
+# the driver faces the base frame's +x) to platform pose, twist and acceleration
+# references. SI units; keys ending in _deg are degrees (rates in deg/s).
+#
+# Per preset:
+# - translation: scale, clip (input_limit, m/s^2 after scaling) and high-pass the
+#   vehicle acceleration (specific force minus 1 g of heave). order 3 adds a
+#   first-order high-pass at return_frequency to the second-order one at
+#   washout_frequency (damping_ratio): the platform returns to centre under a
+#   sustained acceleration. order 2 leaves scale * a / washout_frequency^2.
+# - rotation: scale, clip (input_limit_deg, deg/s) and high-pass (second order)
+#   the angular velocity; smoothing_frequency is a first-order low-pass (rad/s)
+#   on the rate that also smooths telemetry arriving as 60 Hz steps.
+# - tilt: pitch (surge) and roll (sway) show sustained specific force as a
+#   component of gravity: target asin(scale * f / g), at most max_tilt_deg,
+#   followed by a critically damped low-pass at frequency (rad/s) whose rate is
+#   held within rate_limit_deg (deg/s, below the ~3 deg/s rotation threshold).
+# - workspace: the box of excursions the preset can produce for ANY input (the
+#   clip times the L1 norm of each channel's impulse response, plus the tilt) is
+#   checked at start-up with the platform's inverse kinematics at all 3^6 corners:
+#   crank angles crank_angle_margin_deg inside their limits, cond(S) below
+#   max_condition, and the box inside the design workspace (+-0.15 m, +-15 deg).
+#   A preset that does not fit is refused with the field to change.
+#
+# Allowed ranges (a value outside is refused, naming the field): scale 0-2,
+# input_limit 0-30 m/s^2, washout_frequency 0.1-50 rad/s, damping_ratio 0.3-3,
+# return_frequency 0.01-20 rad/s, input_limit_deg 0-360 deg/s,
+# smoothing_frequency 5-2000 rad/s, tilt.frequency 0.1-20 rad/s,
+# max_tilt_deg 0-30, rate_limit_deg 0.1-10 deg/s, crank_angle_margin_deg 0-45,
+# max_condition 1-1000.
+cueing:
+  default_preset: road_car
+  presets:
+    road_car:              # gentle: long onset cues, little tilt
+      translation:
+        scale: [0.5, 0.5, 0.5]
+        input_limit: [1.8, 1.8, 2.5]
+        order: 3
+        washout_frequency: [4.0, 4.0, 5.0]
+        damping_ratio: 1.0
+        return_frequency: [1.0, 1.0, 1.0]
+      rotation:
+        scale: [0.5, 0.5, 0.3]
+        input_limit_deg: [10.0, 10.0, 15.0]
+        washout_frequency: [1.5, 1.5, 1.5]
+        damping_ratio: 1.0
+        smoothing_frequency: 50.0
+      tilt:
+        enabled: true
+        scale: [0.6, 0.6]
+        frequency: 2.0
+        max_tilt_deg: 6.0
+        rate_limit_deg: 3.0
+      workspace:
+        crank_angle_margin_deg: 3.0
+        max_condition: 20.0
+    race_car:              # sharper: higher gains and limits, faster washout, more tilt
+      translation:
+        scale: [0.6, 0.6, 0.6]
+        input_limit: [2.8, 2.8, 3.5]
+        order: 3
+        washout_frequency: [5.0, 5.0, 6.0]
+        damping_ratio: 1.0
+        return_frequency: [1.0, 1.0, 1.0]
+      rotation:
+        scale: [0.6, 0.6, 0.3]
+        input_limit_deg: [15.0, 15.0, 20.0]
+        washout_frequency: [2.0, 2.0, 2.0]
+        damping_ratio: 1.0
+        smoothing_frequency: 80.0
+      tilt:
+        enabled: true
+        scale: [0.8, 0.8]
+        frequency: 2.5
+        max_tilt_deg: 8.0
+        rate_limit_deg: 3.0
+      workspace:
+        crank_angle_margin_deg: 3.0
+        max_condition: 20.0

@@ -1,0 +1,645 @@
+"""Classical washout motion cueing: vehicle specific force and rates to platform references."""
+
+from dataclasses import dataclass
+import itertools
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from scipy import linalg, signal
+import yaml
+
+from parallel_platform.config_fields import FieldReader
+from parallel_platform.control import DesiredState
+from parallel_platform.kinematics import KinematicsError, PlatformKinematics
+from parallel_platform.model import ConfigError, default_config_dir
+
+#: Standard gravity used to split the vehicle's specific force into its
+#: acceleration and the gravity reaction [m/s^2].
+STANDARD_GRAVITY = 9.80665
+#: Impulse-response length, in multiples of the slowest time constant, over
+#: which the L1 norms bounding the excursions are summed.
+_IMPULSE_TIME_CONSTANTS = 60.0
+
+
+class VehicleMotion(NamedTuple):
+    """Vehicle motion the washout takes, vehicle frame (x forward, y left, z up).
+
+    Attributes
+    ----------
+    specific_force : numpy.ndarray, shape (3,)
+        What an accelerometer fixed to the vehicle reads, ``R_v^T (a_v - g)``
+        [m/s^2]: ``[0, 0, +9.81]`` at rest on level ground.
+    angular_velocity : numpy.ndarray, shape (3,)
+        Roll, pitch and yaw rate about the vehicle axes [rad/s].
+    """
+
+    specific_force: np.ndarray
+    angular_velocity: np.ndarray
+
+
+def neutral_motion(gravity=STANDARD_GRAVITY):
+    """The vehicle at rest on level ground: ``[0, 0, g]`` and no rotation."""
+    return VehicleMotion(np.array([0.0, 0.0, gravity]), np.zeros(3))
+
+
+@dataclass(frozen=True)
+class TranslationChannel:
+    """High-pass channel of translational specific force (surge, sway, heave).
+
+    Attributes
+    ----------
+    scale : numpy.ndarray, shape (3,)
+        Gain on the vehicle's acceleration per axis [-].
+    input_limit : numpy.ndarray, shape (3,)
+        Scaled acceleration is clipped to +- this before filtering [m/s^2].
+    order : int
+        2 or 3. Third order returns to centre under a sustained acceleration;
+        second order leaves ``scale * a / washout_frequency^2`` until the
+        acceleration ends.
+    washout_frequency : numpy.ndarray, shape (3,)
+        Natural frequency of the second-order high-pass [rad/s].
+    damping_ratio : numpy.ndarray, shape (3,)
+        Its damping ratio [-].
+    return_frequency : numpy.ndarray, shape (3,)
+        Corner of the extra first-order high-pass of the third order [rad/s].
+    """
+
+    scale: np.ndarray
+    input_limit: np.ndarray
+    order: int
+    washout_frequency: np.ndarray
+    damping_ratio: np.ndarray
+    return_frequency: np.ndarray
+
+
+@dataclass(frozen=True)
+class RotationChannel:
+    """High-pass channel of angular velocity (roll, pitch, yaw).
+
+    Attributes
+    ----------
+    scale : numpy.ndarray, shape (3,)
+        Gain on the vehicle's angular velocity [-].
+    input_limit : numpy.ndarray, shape (3,)
+        Scaled rate is clipped to +- this before filtering [rad/s].
+    washout_frequency, damping_ratio : numpy.ndarray, shape (3,)
+        Second-order high-pass on the rate [rad/s, -]: the angle returns to
+        centre under a sustained rate.
+    smoothing_frequency : float
+        First-order low-pass on the rate [rad/s]; it makes the angular
+        acceleration a proper filter of the rate and smooths a telemetry
+        stream that arrives as steps at 50-100 Hz.
+    """
+
+    scale: np.ndarray
+    input_limit: np.ndarray
+    washout_frequency: np.ndarray
+    damping_ratio: np.ndarray
+    smoothing_frequency: float
+
+
+@dataclass(frozen=True)
+class TiltChannel:
+    """Tilt coordination: sustained surge and sway specific force shown as pitch and roll.
+
+    Attributes
+    ----------
+    enabled : bool
+    scale : numpy.ndarray, shape (2,)
+        Gain on the vehicle's surge and sway specific force [-].
+    frequency : float
+        Natural frequency of the critically damped low-pass on the tilt
+        angle [rad/s].
+    max_tilt : float
+        Largest tilt angle [rad]; ``g sin(max_tilt)`` is the largest
+        sustained specific force shown.
+    rate_limit : float
+        Largest tilt rate [rad/s], kept below the rotation perception
+        threshold (about 3 deg/s).
+    """
+
+    enabled: bool
+    scale: np.ndarray
+    frequency: float
+    max_tilt: float
+    rate_limit: float
+
+
+@dataclass(frozen=True)
+class WorkspaceCheck:
+    """Margins the guaranteed excursion box must keep inside the platform's workspace.
+
+    Attributes
+    ----------
+    crank_angle_margin : float
+        Distance of every crank angle from its limits at every box corner [rad].
+    max_condition : float
+        Largest condition number of the actuator Jacobian S at the corners [-].
+    """
+
+    crank_angle_margin: float
+    max_condition: float
+
+
+@dataclass(frozen=True)
+class CueingConfig:
+    """One washout preset (see ``config/cueing.yaml``).
+
+    Attributes
+    ----------
+    name : str
+        Preset name, e.g. ``road_car``.
+    translation : TranslationChannel
+    rotation : RotationChannel
+    tilt : TiltChannel
+    workspace : WorkspaceCheck
+    """
+
+    name: str
+    translation: TranslationChannel
+    rotation: RotationChannel
+    tilt: TiltChannel
+    workspace: WorkspaceCheck
+
+
+# -- configuration -----------------------------------------------------------------------------
+
+_TRANSLATION_KEYS = ('scale', 'input_limit', 'order', 'washout_frequency', 'damping_ratio',
+                     'return_frequency')
+_ROTATION_KEYS = ('scale', 'input_limit_deg', 'washout_frequency', 'damping_ratio',
+                  'smoothing_frequency')
+_TILT_KEYS = ('enabled', 'scale', 'frequency', 'max_tilt_deg', 'rate_limit_deg')
+_WORKSPACE_KEYS = ('crank_angle_margin_deg', 'max_condition')
+
+
+def _bounded_vector(reader, key, length, low, high, default=None):
+    """A number or ``length`` numbers, each in ``[low, high]``; the error names the range."""
+    if default is None:
+        values = reader.number_or_vector(key, length)
+    else:
+        values = reader.number_or_vector(key, length, default)
+    if np.any(values < low) or np.any(values > high):
+        raise ConfigError(f'{reader.name(key)}: every entry must be in [{low}, {high}], '
+                          f'got {values.tolist()}')
+    return values
+
+
+def _bounded_number(reader, key, low, high, default=None):
+    value = reader.number(key) if default is None else reader.number(key, default)
+    if not low <= value <= high:
+        raise ConfigError(f'{reader.name(key)}: must be in [{low}, {high}], got {value!r}')
+    return value
+
+
+def cueing_config_from_dict(document, preset=None, source='cueing'):
+    """Build a :class:`CueingConfig` from a parsed ``cueing.yaml`` document.
+
+    Parameters
+    ----------
+    document : dict
+        Parsed YAML with a top-level ``cueing`` mapping holding ``presets``
+        (name to settings) and optionally ``default_preset``.
+    preset : str, optional
+        Preset to build; ``default_preset`` when omitted.
+    source : str
+        Name for error messages about the document as a whole.
+
+    Returns
+    -------
+    CueingConfig
+
+    Raises
+    ------
+    parallel_platform.model.ConfigError
+        Naming the field and its allowed range, e.g.
+        ``cueing.presets.race_car.tilt.rate_limit_deg: must be in [0.1, 10.0]``.
+    """
+    if not isinstance(document, dict) or 'cueing' not in document:
+        raise ConfigError(f'{source}: expected a top-level mapping "cueing"')
+    root = FieldReader(document['cueing'], 'cueing')
+    root.reject_unknown(('default_preset', 'presets'))
+    presets = root.section('presets')
+    if preset is None:
+        preset = root.choice('default_preset', tuple(presets.mapping))
+    elif preset not in presets.mapping:
+        raise ConfigError(f'cueing.presets: no preset {preset!r} (have '
+                          f'{", ".join(sorted(presets.mapping))})')
+    reader = presets.section(preset)
+    reader.reject_unknown(('translation', 'rotation', 'tilt', 'workspace'))
+
+    node = reader.section('translation')
+    node.reject_unknown(_TRANSLATION_KEYS)
+    order = node.integer('order', 3)
+    if order not in (2, 3):
+        raise ConfigError(f'{node.name("order")}: must be 2 or 3, got {order}')
+    translation = TranslationChannel(
+        scale=_bounded_vector(node, 'scale', 3, 0.0, 2.0),
+        input_limit=_bounded_vector(node, 'input_limit', 3, 0.0, 30.0),
+        order=order,
+        washout_frequency=_bounded_vector(node, 'washout_frequency', 3, 0.1, 50.0),
+        damping_ratio=_bounded_vector(node, 'damping_ratio', 3, 0.3, 3.0, 1.0),
+        return_frequency=_bounded_vector(node, 'return_frequency', 3, 0.01, 20.0, 0.5))
+
+    node = reader.section('rotation')
+    node.reject_unknown(_ROTATION_KEYS)
+    rotation = RotationChannel(
+        scale=_bounded_vector(node, 'scale', 3, 0.0, 2.0),
+        input_limit=np.deg2rad(_bounded_vector(node, 'input_limit_deg', 3, 0.0, 360.0)),
+        washout_frequency=_bounded_vector(node, 'washout_frequency', 3, 0.1, 50.0),
+        damping_ratio=_bounded_vector(node, 'damping_ratio', 3, 0.3, 3.0, 1.0),
+        smoothing_frequency=_bounded_number(node, 'smoothing_frequency', 5.0, 2000.0, 50.0))
+
+    node = reader.section('tilt')
+    node.reject_unknown(_TILT_KEYS)
+    tilt = TiltChannel(
+        enabled=node.flag('enabled', True),
+        scale=_bounded_vector(node, 'scale', 2, 0.0, 2.0),
+        frequency=_bounded_number(node, 'frequency', 0.1, 20.0),
+        max_tilt=math.radians(_bounded_number(node, 'max_tilt_deg', 0.0, 30.0)),
+        rate_limit=math.radians(_bounded_number(node, 'rate_limit_deg', 0.1, 10.0, 3.0)))
+
+    node = FieldReader(reader.mapping.get('workspace', {}), reader.name('workspace'))
+    node.reject_unknown(_WORKSPACE_KEYS)
+    workspace = WorkspaceCheck(
+        crank_angle_margin=math.radians(
+            _bounded_number(node, 'crank_angle_margin_deg', 0.0, 45.0, 3.0)),
+        max_condition=_bounded_number(node, 'max_condition', 1.0, 1000.0, 20.0))
+    return CueingConfig(name=preset, translation=translation, rotation=rotation, tilt=tilt,
+                        workspace=workspace)
+
+
+def load_cueing_config(path=None, preset=None):
+    """Load one preset of a cueing YAML file (``config/cueing.yaml`` by default).
+
+    Raises
+    ------
+    parallel_platform.model.ConfigError
+        If the file cannot be read or a field is invalid (named, with its range).
+    """
+    path = Path(default_config_dir() / 'cueing.yaml' if path is None else path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ConfigError(f'{path}: cannot read cueing file: {error}') from error
+    return cueing_config_from_dict(document, preset, source=str(path))
+
+
+def preset_names(path=None):
+    """Names of the presets in a cueing YAML file."""
+    path = Path(default_config_dir() / 'cueing.yaml' if path is None else path)
+    try:
+        document = yaml.safe_load(path.read_text())
+        return tuple(document['cueing']['presets'])
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as error:
+        raise ConfigError(f'{path}: cannot read the cueing presets: {error}') from error
+
+
+# -- filters -----------------------------------------------------------------------------------
+
+
+def _polynomial(*factors):
+    result = np.array([1.0])
+    for factor in factors:
+        result = np.polymul(result, factor)
+    return result
+
+
+def translation_filter(channel, axis):
+    """Continuous ``(num, den)`` from scaled vehicle acceleration to platform acceleration.
+
+    ``s^2 / (s^2 + 2 zeta w s + w^2)``, times ``s / (s + w_b)`` for the third
+    order (unit gain: the scale is applied before the clip); the platform
+    position is this over ``s^2``.
+    """
+    omega = channel.washout_frequency[axis]
+    zeta = channel.damping_ratio[axis]
+    second = [1.0, 2.0 * zeta * omega, omega ** 2]
+    if channel.order == 3:
+        return (np.array([1.0, 0.0, 0.0, 0.0]),
+                _polynomial(second, [1.0, channel.return_frequency[axis]]))
+    return np.array([1.0, 0.0, 0.0]), np.array(second)
+
+
+def rotation_filter(channel, axis):
+    """Continuous ``(num, den)`` from scaled vehicle rate to platform angular acceleration.
+
+    The rate goes through ``s^2 / (s^2 + 2 zeta w s + w^2)`` and the smoothing
+    low-pass ``w_c / (s + w_c)``; the angular acceleration is ``s`` times
+    that, still proper. The platform angle is this over ``s^2``.
+    """
+    omega = channel.washout_frequency[axis]
+    zeta = channel.damping_ratio[axis]
+    smoothing = channel.smoothing_frequency
+    return (smoothing * np.array([1.0, 0.0, 0.0, 0.0]),
+            _polynomial([1.0, 2.0 * zeta * omega, omega ** 2], [1.0, smoothing]))
+
+
+def _discretise(filters, period):
+    """Tustin-discretised ``(b, a)`` of each filter."""
+    result = []
+    for numerator, denominator in filters:
+        b, a, _ = signal.cont2discrete((numerator, denominator), period, method='bilinear')
+        result.append((np.ravel(b), np.ravel(a)))
+    return result
+
+
+def _stacked_state_space(discrete_filters):
+    """Discrete filters stacked block-diagonally: ``(A, B, C, D)``, one input and output each."""
+    blocks = [signal.tf2ss(b, a) for b, a in discrete_filters]
+    a_matrix = linalg.block_diag(*(block[0] for block in blocks))
+    b_matrix = linalg.block_diag(*(block[1] for block in blocks))
+    c_matrix = linalg.block_diag(*(block[2] for block in blocks))
+    d_matrix = np.diag([float(block[3].ravel()[0]) for block in blocks])
+    return a_matrix, b_matrix, c_matrix, d_matrix
+
+
+def integrated_impulse_l1(b, a, period, steps):
+    """L1 norm of the position response of one channel to a unit input sample [unit s^2].
+
+    The position is the filter output integrated twice the way
+    :class:`ClassicalWashout` integrates it (``v += a h``,
+    ``p += v h + a h^2 / 2``), so ``sum_k |p_k|`` times the input bound
+    bounds ``|p|`` for every input history: the channel is linear after
+    the clip.
+    """
+    impulse = np.zeros(steps)
+    impulse[0] = 1.0
+    acceleration = signal.lfilter(b, a, impulse)
+    velocity = period * np.concatenate([[0.0], np.cumsum(acceleration)[:-1]])
+    position = np.cumsum(velocity * period + 0.5 * acceleration * period ** 2)
+    return float(np.sum(np.abs(position)))
+
+
+def euler_rates_to_angular_velocity(angles, rates, accelerations):
+    """Angular velocity and acceleration (base-frame axes) of ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    Parameters
+    ----------
+    angles, rates, accelerations : numpy.ndarray, shape (3,)
+        Roll, pitch, yaw and their first and second time derivatives
+        [rad, rad/s, rad/s^2].
+
+    Returns
+    -------
+    omega, omega_dot : numpy.ndarray, shape (3,)
+        ``w = yaw' e_z + pitch' u_y + roll' u_x`` with ``u_y = Rz e_y``,
+        ``u_x = Rz Ry e_x``; ``w'`` adds the rotation of ``u_y`` by
+        ``yaw' e_z`` and of ``u_x`` by ``yaw' e_z + pitch' u_y``.
+    """
+    _, pitch, yaw = angles
+    roll_rate, pitch_rate, yaw_rate = rates
+    cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
+    cos_pitch, sin_pitch = math.cos(pitch), math.sin(pitch)
+    axis_z = np.array([0.0, 0.0, 1.0])
+    axis_y = np.array([-sin_yaw, cos_yaw, 0.0])
+    axis_x = np.array([cos_yaw * cos_pitch, sin_yaw * cos_pitch, -sin_pitch])
+    omega = yaw_rate * axis_z + pitch_rate * axis_y + roll_rate * axis_x
+    partial = yaw_rate * axis_z + pitch_rate * axis_y
+    omega_dot = (accelerations[2] * axis_z + accelerations[1] * axis_y
+                 + accelerations[0] * axis_x
+                 + pitch_rate * yaw_rate * np.cross(axis_z, axis_y)
+                 + roll_rate * np.cross(partial, axis_x))
+    return omega, omega_dot
+
+
+class ClassicalWashout:
+    """Classical washout with tilt coordination, inside the platform's workspace by construction.
+
+    Parameters
+    ----------
+    platform : parallel_platform.model.PlatformModel
+        The platform; its home pose is neutral and its inverse kinematics
+        checks the workspace.
+    config : CueingConfig
+        A preset from :func:`load_cueing_config`.
+    period : float
+        Step period [s] (the control period, e.g. 0.001).
+
+    Raises
+    ------
+    parallel_platform.model.ConfigError
+        If the excursions that the preset can produce do not fit the
+        platform's workspace with the configured margins.
+
+    Notes
+    -----
+    Frames. The vehicle frame is x forward, y left, z up (ISO 8855). The
+    driver sits facing the base frame's +x, so at home the vehicle axes are
+    the base (and endplate) axes: vehicle surge, sway, heave map to base x,
+    y, z and vehicle roll, pitch, yaw rates to rotations about base x, y, z.
+    The specific force is what an accelerometer in the vehicle reads,
+    ``R_v^T (a_v - g)``: at rest on level ground ``[0, 0, +9.81]``.
+
+    Per step, with ``f`` and ``w`` the vehicle's specific force and rate:
+
+    1. acceleration ``a = f - [0, 0, 9.81]``, scaled and clipped per axis,
+       high-passed (second or third order); the platform translation is its
+       double integral (``p += v h + a h^2/2``, ``v += a h``, the scheme of
+       :class:`parallel_platform.reference.ReferenceIntegrator`), so pose,
+       twist and acceleration agree exactly;
+    2. rate ``w`` scaled, clipped, high-passed (second order) and smoothed;
+       the filter's output is the Euler-angle acceleration, integrated alike;
+    3. tilt: targets ``pitch* = -asin(k f_x / g)``, ``roll* = asin(k f_y / g)``
+       (clipped to ``max_tilt``) are followed by a critically damped
+       second-order low-pass whose rate is held within ``rate_limit``: the
+       angular acceleration is clipped so that the next rate stays inside.
+       Tilting by ``theta`` shows ``-g sin(theta)`` of surge specific force
+       in the endplate frame (``R^T [0, 0, g]``), as braking does;
+    4. orientation ``Rz(yaw) Ry(pitch) Rx(roll)`` of the summed angles, with
+       angular velocity and acceleration from the Euler rates.
+
+    The channels are linear after the input clip, so each pose coordinate is
+    bounded by the clip times the L1 norm of its impulse response (plus
+    ``max_tilt`` on roll and pitch). The constructor checks that box, corner
+    by corner, with the platform's inverse kinematics (crank angles inside
+    their limits by the margin, S well conditioned, inside the design
+    workspace); every step checks its own pose again
+    (:attr:`smallest_crank_margin`).
+    """
+
+    def __init__(self, platform, config, period):
+        if not period > 0.0:
+            raise ValueError(f'period must be > 0, got {period!r}')
+        self.platform = platform
+        self.config = config
+        self.period = float(period)
+        self.kinematics = PlatformKinematics(platform)
+        self.gravity = float(np.linalg.norm(platform.gravity)) or STANDARD_GRAVITY
+        filters = ([translation_filter(config.translation, axis) for axis in range(3)]
+                   + [rotation_filter(config.rotation, axis) for axis in range(3)])
+        self._discrete_filters = _discretise(filters, self.period)
+        self._a, self._b, self._c, self._d = _stacked_state_space(self._discrete_filters)
+        self._input_limit = np.concatenate([config.translation.input_limit,
+                                            config.rotation.input_limit])
+        self._input_scale = np.concatenate([config.translation.scale, config.rotation.scale])
+        self.bounds = self._excursion_bounds()
+        self._check_workspace()
+        self.reset()
+
+    # -- construction-time guarantees ----------------------------------------------------------
+
+    def _excursion_bounds(self):
+        """Largest ``|pose coordinate|`` any input can produce, ``[x, y, z, roll, pitch, yaw]``."""
+        slowest = min(np.min(self.config.translation.washout_frequency
+                             * self.config.translation.damping_ratio),
+                      np.min(self.config.translation.return_frequency),
+                      np.min(self.config.rotation.washout_frequency
+                             * self.config.rotation.damping_ratio))
+        steps = int(math.ceil(_IMPULSE_TIME_CONSTANTS / slowest / self.period))
+        l1 = np.array([integrated_impulse_l1(b, a, self.period, steps)
+                       for b, a in self._discrete_filters])
+        bounds = l1 * self._input_limit
+        if self.config.tilt.enabled:
+            bounds[3:5] += self.config.tilt.max_tilt
+        return bounds
+
+    def _check_workspace(self):
+        """Raise ConfigError unless every corner of the excursion box is inside with margin."""
+        platform = self.platform
+        name = f'cueing.presets.{self.config.name}'
+        if np.any(self.bounds[:3] > platform.workspace_translation):
+            raise ConfigError(
+                f'{name}.translation: guaranteed excursion {np.round(self.bounds[:3], 3).tolist()}'
+                f' m exceeds the workspace +-{platform.workspace_translation} m; lower scale or '
+                'input_limit, or raise washout_frequency')
+        if np.any(self.bounds[3:] > platform.workspace_rotation):
+            raise ConfigError(
+                f'{name}.rotation: guaranteed excursion '
+                f'{np.round(np.rad2deg(self.bounds[3:]), 2).tolist()} deg (tilt included) exceeds '
+                f'the workspace +-{math.degrees(platform.workspace_rotation):.1f} deg; lower '
+                'scale, input_limit_deg or tilt.max_tilt_deg')
+        lower, upper = platform.actuator.angle_limits
+        margin = self.config.workspace.crank_angle_margin
+        for signs in itertools.product((-1.0, 0.0, 1.0), repeat=6):
+            offset = np.array(signs) * self.bounds
+            position = platform.home_position + offset[:3]
+            rotation = pin.rpy.rpyToMatrix(*offset[3:])
+            try:
+                angles = self.kinematics.crank_angles(position, rotation)
+            except KinematicsError as error:
+                raise ConfigError(f'{name}: excursion corner {np.round(offset, 3).tolist()} is '
+                                  f'unreachable: {error}') from error
+            if np.any(angles < lower + margin) or np.any(angles > upper - margin):
+                raise ConfigError(
+                    f'{name}.workspace.crank_angle_margin_deg: crank angles '
+                    f'{np.round(np.rad2deg(angles), 1).tolist()} deg at excursion corner '
+                    f'{np.round(offset, 3).tolist()} come within the margin of the limits')
+            condition = np.linalg.cond(self.kinematics.actuator_jacobian(position, rotation,
+                                                                         angles))
+            if condition > self.config.workspace.max_condition:
+                raise ConfigError(f'{name}.workspace.max_condition: cond(S) {condition:.1f} at '
+                                  f'excursion corner {np.round(offset, 3).tolist()}')
+
+    # -- running ---------------------------------------------------------------------------------
+
+    def reset(self):
+        """Return to neutral: home pose at rest, every filter state zero."""
+        self._state = np.zeros(self._a.shape[0])
+        self._coordinates = np.zeros(6)     # x, y, z, roll, pitch, yaw of the washout part
+        self._rates = np.zeros(6)
+        self._tilt = np.zeros(2)            # roll, pitch of the tilt part
+        self._tilt_rate = np.zeros(2)
+        self.steps = 0
+        self.input_limited_steps = 0
+        self.tilt_rate_limited_steps = 0
+        self.smallest_crank_margin = math.inf
+
+    def neutral_state(self):
+        """The home pose at rest, as a ``DesiredState``."""
+        return DesiredState(self.platform.home_position.copy(), np.eye(3))
+
+    def _tilt_acceleration(self, specific_force):
+        """Tilt angular acceleration ``[roll, pitch]`` for this period, rate limit respected."""
+        tilt = self.config.tilt
+        if not tilt.enabled:
+            return np.zeros(2)
+        limit = math.sin(tilt.max_tilt)
+        ratios = np.clip(tilt.scale * specific_force[[1, 0]] / self.gravity, -limit, limit)
+        target = np.arcsin(ratios) * np.array([1.0, -1.0])   # roll = asin(f_y), pitch = -asin(f_x)
+        frequency = tilt.frequency
+        wanted = frequency ** 2 * (target - self._tilt) - 2.0 * frequency * self._tilt_rate
+        h = self.period
+        low = (-tilt.rate_limit - self._tilt_rate) / h
+        high = (tilt.rate_limit - self._tilt_rate) / h
+        acceleration = np.clip(wanted, low, high)
+        if np.any(acceleration != wanted):
+            self.tilt_rate_limited_steps += 1
+        return acceleration
+
+    def step(self, specific_force, angular_velocity):
+        """Advance one period and return the platform reference for its start.
+
+        Parameters
+        ----------
+        specific_force : array_like, shape (3,)
+            Vehicle specific force, vehicle frame (x forward, y left, z up)
+            [m/s^2]; ``[0, 0, 9.81]`` at rest. Maps to base x, y, z.
+        angular_velocity : array_like, shape (3,)
+            Vehicle angular velocity, vehicle frame [rad/s]; roll, pitch and
+            yaw rates map to rotations about base x, y, z.
+
+        Returns
+        -------
+        parallel_platform.control.DesiredState
+            Pose, twist ``[v, w]`` and classical acceleration ``[dv/dt, dw/dt]``,
+            base frame, mutually consistent: integrating the acceleration over
+            the period (held) gives the next pose and twist.
+
+        Raises
+        ------
+        ValueError
+            If an input is not three finite numbers.
+        parallel_platform.kinematics.KinematicsError
+            If the pose left the workspace, which the construction-time
+            check rules out.
+        """
+        specific_force = np.asarray(specific_force, dtype=float).reshape(3)
+        angular_velocity = np.asarray(angular_velocity, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(specific_force)) and np.all(np.isfinite(angular_velocity))):
+            raise ValueError('vehicle motion contains a non-finite number')
+        acceleration_in = specific_force - np.array([0.0, 0.0, self.gravity])
+        raw = self._input_scale * np.concatenate([acceleration_in, angular_velocity])
+        inputs = np.clip(raw, -self._input_limit, self._input_limit)
+        if np.any(inputs != raw):
+            self.input_limited_steps += 1
+        accelerations = self._c @ self._state + self._d @ inputs
+        self._state = self._a @ self._state + self._b @ inputs
+        tilt_acceleration = self._tilt_acceleration(specific_force)
+
+        coordinates = self._coordinates.copy()
+        rates = self._rates.copy()
+        coordinates[3:5] += self._tilt
+        rates[3:5] += self._tilt_rate
+        total_accelerations = accelerations.copy()
+        total_accelerations[3:5] += tilt_acceleration
+        reference = self._reference(coordinates, rates, total_accelerations)
+
+        h = self.period
+        self._coordinates += self._rates * h + 0.5 * accelerations * h * h
+        self._rates += accelerations * h
+        self._tilt += self._tilt_rate * h + 0.5 * tilt_acceleration * h * h
+        self._tilt_rate += tilt_acceleration * h
+        self.steps += 1
+        return reference
+
+    def step_motion(self, motion):
+        """:meth:`step` with a :class:`VehicleMotion`."""
+        return self.step(motion.specific_force, motion.angular_velocity)
+
+    def _reference(self, coordinates, rates, accelerations):
+        rotation = pin.rpy.rpyToMatrix(*coordinates[3:])
+        omega, omega_dot = euler_rates_to_angular_velocity(coordinates[3:], rates[3:],
+                                                           accelerations[3:])
+        position = self.platform.home_position + coordinates[:3]
+        angles = self.kinematics.crank_angles(position, rotation)
+        lower, upper = self.platform.actuator.angle_limits
+        margin = float(min(np.min(angles - lower), np.min(upper - angles)))
+        if margin <= 0.0:
+            raise KinematicsError(f'washout pose outside the crank limits (margin '
+                                  f'{math.degrees(margin):.2f} deg)')
+        self.smallest_crank_margin = min(self.smallest_crank_margin, margin)
+        return DesiredState(position, rotation, np.concatenate([rates[:3], omega]),
+                            np.concatenate([accelerations[:3], omega_dot]))

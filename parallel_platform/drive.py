@@ -14,6 +14,8 @@ from parallel_platform.kinematics import KinematicsError, PlatformKinematics, so
 from parallel_platform.model import ConfigError, default_config_dir, load_default_platform
 
 NUMBER_OF_ACTUATORS = 6
+#: Round-off allowance on time comparisons [s]: a message exactly one timeout old is fresh.
+TIME_EPSILON = 1e-9
 
 #: Keys of :attr:`MotorDrive.counters`.
 COUNTER_NAMES = (
@@ -410,9 +412,16 @@ class MotorDrive:
       reading: no pose, so no gravity torque; the holding torque is the one
       last computed, at most ``holding_update_period`` old);
     * a crank beyond a hard limit (the soft zone should have caught it);
-    * during a stop: a crank faster than ``velocity_limit``, further than
-      ``stop_tracking_limit`` from the stop reference, or a stop longer than
-      ``stop_timeout``.
+    * during a stop: a crank faster than ``velocity_limit`` (twice it within
+      :meth:`deceleration_bound` of the start, while the stop is still
+      slowing the platform down), faster than ``park_speed`` after the
+      deceleration phase, further than ``stop_tracking_limit`` from the stop
+      reference, or a stop longer than ``stop_timeout``.
+
+    A crank faster than ``velocity_limit`` while ENABLED is first checked
+    by forward kinematics: a reading no pose explains (a jump of an encoder)
+    brakes at once as ``forward_kinematics``; a real overspeed gets a
+    controlled stop.
 
     Examples
     --------
@@ -484,6 +493,17 @@ class MotorDrive:
         """Settling allowance of the stop servo after its reference: ``4 / omega_n`` [s]."""
         return 4.0 / self.limits.stop_natural_frequency
 
+    def deceleration_bound(self, lower=True):
+        """Longest deceleration phase of a stop [s] (see :attr:`deceleration_phase_end`).
+
+        ``velocity_limit`` over the stop's deceleration (``stop_deceleration``
+        when lowering, ``emergency_deceleration`` otherwise) plus
+        :attr:`settling_time`.
+        """
+        limits = self.limits
+        rate = limits.stop_deceleration if lower else limits.emergency_deceleration
+        return limits.velocity_limit / rate + self.settling_time
+
     @property
     def deceleration_phase_end(self):
         """End of the running stop's deceleration phase on the caller's clock [s], or None.
@@ -491,8 +511,7 @@ class MotorDrive:
         The reference has come down to ``lowering_speed`` (to rest for an
         emergency stop) plus :attr:`settling_time`; from then on no crank may
         move faster than ``park_speed`` (else the drive brakes). The phase
-        lasts at most ``velocity_limit / stop_deceleration`` (or
-        ``/ emergency_deceleration``) plus the settling time.
+        lasts at most :meth:`deceleration_bound`.
         """
         if self._state is not DriveState.STOPPING or self._stop is None:
             return None
@@ -758,6 +777,12 @@ class MotorDrive:
         speed = float(np.max(np.abs(velocities)))
         if speed > limits.velocity_limit:
             self.counters['velocity_limit_hits'] += 1
+            if self._refresh_holding(now, angles) is None:
+                # A jump no pose explains: the reading, not the platform, is at fault.
+                return self._brake_now(now, 'forward_kinematics',
+                                       f'crank speed {speed:.3f} rad/s and forward kinematics '
+                                       'fails on the measured angles (inconsistent joint '
+                                       'reading)')
             return self._begin_stop(now, 'velocity_limit',
                                     f'crank speed {speed:.3f} rad/s above the limit '
                                     f'{limits.velocity_limit:g} rad/s', lower=True)
@@ -824,7 +849,8 @@ class MotorDrive:
             self.counters['hard_limit_hits'] += 1
             return self._brake_now(now, 'hard_limit', self._limit_message(angles, 'hard'))
         speed = float(np.max(np.abs(velocities)))
-        if speed > limits.velocity_limit:
+        decelerating = now - stop['started'] <= self.deceleration_bound(stop['lower'])
+        if speed > limits.velocity_limit * (2.0 if decelerating else 1.0):
             self.counters['velocity_limit_hits'] += 1
             return self._brake_now(now, 'velocity_limit', f'crank speed {speed:.3f} rad/s '
                                    f'above the limit {limits.velocity_limit:g} rad/s while '
@@ -935,7 +961,7 @@ class MotorDrive:
         self._stop = None
         if not self._brake or now - self._brake_since >= self.limits.brake_engage_time:
             self._brake_since = now
-        self._reason = f'{fault}: {reason}; braked where it is'
+        self._reason = f'{reason}; braked where it is'
         self._target = self._braked_target(now)
 
     # -- helpers -----------------------------------------------------------------------------
@@ -947,11 +973,11 @@ class MotorDrive:
 
     def _joint_state_fresh(self, now):
         return (self._joint_time is not None
-                and now - self._joint_time <= self.limits.joint_state_timeout)
+                and now - self._joint_time <= self.limits.joint_state_timeout + TIME_EPSILON)
 
     def _command_fresh(self, now):
         return (self._command_time is not None
-                and now - self._command_time <= self.limits.command_timeout)
+                and now - self._command_time <= self.limits.command_timeout + TIME_EPSILON)
 
     def _stale_message(self, now):
         if self._joint_time is None:

@@ -171,6 +171,7 @@ class _ControllerBase:
         self.period = period
         self.kinematics = PlatformKinematics(platform)
         self.differentiator = _ActuatorDifferentiator(period, velocity_cutoff_frequency)
+        self._forward_kinematics = self.kinematics.forward_kinematics
         self.position = platform.home_position.copy()
         self.rotation = np.eye(3)
         self.twist = np.zeros(6)
@@ -189,7 +190,7 @@ class _ControllerBase:
         # Warm start one period ahead along the last twist: one Newton step then suffices.
         guess_position = self.position + self.period * self.twist[:3]
         guess_rotation = exp3(self.period * self.twist[3:]) @ self.rotation
-        position, rotation, jacobian, _ = self.kinematics.forward_kinematics(
+        position, rotation, jacobian, _ = self._forward_kinematics(
             angles, guess_position, guess_rotation)
         self.position, self.rotation = position, rotation
         self.twist = solve(jacobian, velocities)
@@ -197,7 +198,7 @@ class _ControllerBase:
 
     def _limit(self, torques):
         limit = self.platform.actuator.torque_limit
-        return np.clip(torques, -limit, limit)
+        return np.minimum(np.maximum(torques, -limit), limit)  # np.clip, without its overhead
 
 
 class ResolvedAccelerationController(_ControllerBase):
@@ -232,12 +233,28 @@ class ResolvedAccelerationController(_ControllerBase):
         self.gains = gains
         self.evaluate_dynamics_at = evaluate_dynamics_at
         self.inverse_dynamics = inverse_dynamics or VirtualCutInverseDynamics(platform)
+        # A fused or pool executor brings forward kinematics that hands its leg data over.
+        executor_kinematics = getattr(getattr(self.inverse_dynamics, 'executor', None),
+                                      'forward_kinematics', None)
+        if executor_kinematics is not None:
+            self._forward_kinematics = executor_kinematics
+
+    @property
+    def gains(self):
+        """The :class:`ControlGains` of eq. 3 (K_P and K_D are cached when set)."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains):
+        self._gains = gains
+        self._velocity_gain = gains.velocity_gain
+        self._position_gain = gains.position_gain
 
     def commanded_acceleration(self, reference):
         """x_hat_ddot_E of eq. 3 at the current measured state, SO(3) error for rotation."""
         error = pose_error(reference.position, reference.rotation, self.position, self.rotation)
-        return (reference.acceleration + self.gains.velocity_gain * (reference.twist - self.twist)
-                + self.gains.position_gain * error)
+        return (reference.acceleration + self._velocity_gain * (reference.twist - self.twist)
+                + self._position_gain * error)
 
     def update(self, angles, reference):
         """One control cycle.

@@ -79,12 +79,18 @@ def combine_leg_results(leg_results, rotor_inertia):
 class SerialLegExecutor:
     """Runs the six leg steps one after another in this process."""
 
+    name = 'serial'
+
     def __init__(self, leg_chains):
         self.leg_chains = leg_chains
 
     def map(self, position, rotation, twist, acceleration):
         """Return the six :class:`LegStepResult` for one cycle."""
         return [leg.step(position, rotation, twist, acceleration) for leg in self.leg_chains]
+
+    def status(self):
+        """Diagnostics: ``{'name': 'serial'}``."""
+        return {'name': 'serial'}
 
     def close(self):
         """Nothing to release."""
@@ -120,6 +126,8 @@ class ProcessPoolLegExecutor:
         the parent's threads (rclpy, DDS).
     """
 
+    name = 'pickle_pool'
+
     def __init__(self, platform, processes=None, start_method='forkserver'):
         context = multiprocessing.get_context(start_method)
         processes = processes or min(len(platform.legs), multiprocessing.cpu_count())
@@ -132,6 +140,10 @@ class ProcessPoolLegExecutor:
         work = [(index, position, rotation, twist, acceleration)
                 for index in range(self.leg_count)]
         return self.pool.map(_worker_step, work, chunksize=1)
+
+    def status(self):
+        """Diagnostics: ``{'name': 'pickle_pool'}``."""
+        return {'name': 'pickle_pool'}
 
     def close(self):
         """Stop the workers."""
@@ -147,8 +159,11 @@ class VirtualCutInverseDynamics:
     platform : parallel_platform.model.PlatformModel
         Platform model.
     executor : object, optional
-        Runs the leg steps; :class:`SerialLegExecutor` when omitted, or a
-        :class:`ProcessPoolLegExecutor`.
+        Runs the leg steps; :class:`SerialLegExecutor` when omitted, or any of
+        :func:`make_leg_executor`'s. An executor with an ``inverse_dynamics``
+        method (fused, shared-memory pool) computes the whole result itself;
+        otherwise its ``map`` gives the per-leg results and
+        :func:`combine_leg_results` the torques.
 
     Examples
     --------
@@ -165,6 +180,7 @@ class VirtualCutInverseDynamics:
         self.platform = platform
         self.leg_chains = build_leg_chains(platform)
         self.executor = executor or SerialLegExecutor(self.leg_chains)
+        self._whole = getattr(self.executor, 'inverse_dynamics', None)
 
     def actuator_torques(self, position, rotation, twist, acceleration):
         """tau_1 that gives the endplate ``acceleration`` at the state ``(pose, twist)``.
@@ -185,8 +201,11 @@ class VirtualCutInverseDynamics:
         -------
         InverseDynamicsResult
         """
-        leg_results = self.executor.map(position, rotation, np.asarray(twist, dtype=float),
-                                        np.asarray(acceleration, dtype=float))
+        twist = np.asarray(twist, dtype=float)
+        acceleration = np.asarray(acceleration, dtype=float)
+        if self._whole is not None:
+            return self._whole(position, rotation, twist, acceleration)
+        leg_results = self.executor.map(position, rotation, twist, acceleration)
         return combine_leg_results(leg_results, self.platform.actuator.rotor_inertia)
 
     def close(self):
@@ -194,12 +213,37 @@ class VirtualCutInverseDynamics:
         self.executor.close()
 
 
-#: Executor names accepted by :func:`make_leg_executor`.
-LEG_EXECUTORS = ('serial', 'pool')
+#: Executor names accepted by :func:`make_leg_executor`: ``'serial'`` (one
+#: Pinocchio chain per leg, the reference), ``'fused'`` (all legs in one model,
+#: :class:`~parallel_platform.leg_executors.FusedLegExecutor`), ``'pool'``
+#: (persistent shared-memory workers,
+#: :class:`~parallel_platform.leg_executors.SharedMemoryPoolLegExecutor`),
+#: ``'pickle_pool'`` (:class:`ProcessPoolLegExecutor`, one pickled
+#: ``multiprocessing.Pool`` map per cycle), and ``'auto'`` (the fastest of
+#: serial, fused and pool by a short timed trial, see
+#: :func:`~parallel_platform.leg_executors.select_fastest_executor`).
+LEG_EXECUTORS = ('serial', 'fused', 'pool', 'pickle_pool', 'auto')
 
 
-def make_leg_executor(name, platform):
+def make_leg_executor(name, platform, **options):
     """The leg executor called ``name`` (one of :data:`LEG_EXECUTORS`) for ``platform``.
+
+    Parameters
+    ----------
+    name : str
+    platform : parallel_platform.model.PlatformModel
+    **options
+        Passed to the pool's constructor (``'pool'``, and the pool candidate
+        of ``'auto'``), e.g. ``workers=1``.
+
+    Returns
+    -------
+    object
+        For ``VirtualCutInverseDynamics(platform, executor)``. Every executor
+        has ``status()`` (a dict for diagnostics: the pool's restarts and
+        fallbacks to the parent) and ``close()``. ``'auto'`` returns the
+        chosen executor with ``selection`` set to
+        ``{'chosen': name, 'trial_median_us': {name: us}, 'cycles': n}``.
 
     Raises
     ------
@@ -208,6 +252,13 @@ def make_leg_executor(name, platform):
     """
     if name == 'serial':
         return SerialLegExecutor(build_leg_chains(platform))
-    if name == 'pool':
+    if name == 'pickle_pool':
         return ProcessPoolLegExecutor(platform)
+    if name in ('fused', 'pool', 'auto'):
+        from parallel_platform import leg_executors
+        if name == 'fused':
+            return leg_executors.FusedLegExecutor(platform)
+        if name == 'pool':
+            return leg_executors.SharedMemoryPoolLegExecutor(platform, **options)
+        return leg_executors.select_fastest_executor(platform, **options)[0]
     raise ValueError(f'executor must be one of {", ".join(LEG_EXECUTORS)}, got {name!r}')

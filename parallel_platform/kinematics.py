@@ -14,6 +14,7 @@ import pinocchio as pin
 from scipy.linalg import lapack
 
 IDENTITY_6 = np.eye(6)
+TWO_PI = 2.0 * math.pi
 
 
 class KinematicsError(RuntimeError):
@@ -144,6 +145,12 @@ class PlatformKinematics:
                                             for leg in platform.legs])
         self.endplate_joints = np.array([leg.endplate_joint for leg in platform.legs])
         self._attitudes_transposed = np.array([leg.attitude.T for leg in self.legs])
+        self._branches = np.array([leg.branch for leg in self.legs])
+        self._attitudes = np.array([leg.attitude for leg in self.legs])
+        self._endplate_joint_skews = np.array([skew(joint) for joint in self.endplate_joints])
+        self._half_over_crank = np.full(3, 0.5 / platform.crank_length)
+        self._crank_constant = (platform.crank_length ** 2 - platform.rod_length ** 2) * (
+            0.5 / platform.crank_length)
         self.home_angles = self.crank_angles(platform.home_position, np.eye(3))
 
     def joint_centres(self, position, rotation):
@@ -173,6 +180,94 @@ class PlatformKinematics:
         offsets = position + self.endplate_joints @ rotation.T - self.pivots
         joints = (self._attitudes_transposed @ offsets[:, :, None])[:, :, 0].tolist()
         return np.array([leg.crank_angle(joint) for leg, joint in zip(self.legs, joints)])
+
+    def leg_joints(self, position, rotation):
+        """Spherical-joint centres in each leg's actuator frame, shape (6, 3) [m]."""
+        offsets = position + self.endplate_joints @ rotation.T - self.pivots
+        return (self._attitudes_transposed @ offsets[:, :, None])[:, :, 0]
+
+    def crank_angles_of_joints(self, joints):
+        """Assembly-branch crank angles for actuator-frame joint centres, vectorised [rad].
+
+        The closed form of :meth:`LegKinematics.crank_angle` for all legs at
+        once: numpy on (6,) arrays instead of six scalar evaluations.
+
+        Raises
+        ------
+        KinematicsError
+            If a leg cannot reach its joint centre.
+        """
+        w1, w2 = joints[:, 0], joints[:, 1]
+        # c / radius with c = (|w|^2 + L^2 - l^2) / (2 L); arccos needs it inside (-1, 1).
+        ratio = ((joints * joints) @ self._half_over_crank + self._crank_constant) / np.hypot(
+            w1, w2)
+        if not np.maximum.reduce(np.abs(ratio)) < 1.0:
+            raise KinematicsError('pose unreachable: rod cannot span the gap to the crank')
+        angles = np.arctan2(w2, w1) + self._branches * np.arccos(ratio)
+        angles -= TWO_PI * np.rint(angles * (1.0 / TWO_PI))
+        return angles
+
+    def forward_kinematics_with_legs(self, angles, initial_position, initial_rotation,
+                                     tolerance=1e-10, max_iterations=20):
+        """Forward kinematics vectorised over the legs, returning their data at the pose.
+
+        The Newton iteration of :meth:`forward_kinematics` (same residual, same
+        S, same steps); S is formed only for the steps taken, not at the
+        converged pose, whose actuator-frame joint centres and crank angles are
+        returned for the dynamics instead.
+
+        Returns
+        -------
+        position : numpy.ndarray, shape (3,)
+        rotation : numpy.ndarray, shape (3, 3)
+        joints : numpy.ndarray, shape (6, 3)
+            Spherical-joint centres in the actuator frames at that pose [m].
+        crank_angles : numpy.ndarray, shape (6,)
+            Closed-form crank angles at that pose [rad] (within ``tolerance``
+            of ``angles``).
+        iterations : int
+            Newton steps taken.
+
+        Raises
+        ------
+        KinematicsError
+            As :meth:`forward_kinematics`.
+        """
+        position, rotation = initial_position, initial_rotation
+        for iteration in range(max_iterations + 1):
+            offsets = position + self.endplate_joints @ rotation.T - self.pivots
+            joints = (self._attitudes_transposed @ offsets[:, :, None])[:, :, 0]
+            current = self.crank_angles_of_joints(joints)
+            residual = angles - current
+            residual -= TWO_PI * np.rint(residual * (1.0 / TWO_PI))
+            largest = np.maximum.reduce(np.abs(residual))
+            if largest <= tolerance:
+                return position, rotation, joints, current, iteration
+            if iteration == max_iterations:
+                break
+            step = solve(self._jacobian_of(rotation, joints, current), residual)
+            position, rotation = retract(position, rotation, step)
+        raise KinematicsError(
+            f'forward kinematics did not converge in {max_iterations} iterations '
+            f'(largest residual {largest:.3g} rad)')
+
+    def _jacobian_of(self, rotation, joints, angles):
+        """S of :meth:`actuator_jacobian` from actuator-frame joint centres and crank angles.
+
+        In the actuator frame the rod is ``w - L (cos t, sin t, 0)`` and the
+        denominator ``rod . (axis x crank)`` is ``L (cos t w_2 - sin t w_1)``;
+        the lever cross product is ``R (r_i x R^T rod)``.
+        """
+        cosines, sines = np.cos(angles), np.sin(angles)
+        local = joints.copy()
+        local[:, 0] -= self.platform.crank_length * cosines
+        local[:, 1] -= self.platform.crank_length * sines
+        rods = (self._attitudes @ local[:, :, None])[:, :, 0]
+        levers = ((self._endplate_joint_skews @ (rods @ rotation)[:, :, None])[:, :, 0]
+                  @ rotation.T)
+        denominators = self.platform.crank_length * (cosines * joints[:, 1]
+                                                     - sines * joints[:, 0])
+        return np.concatenate((rods, levers), axis=1) / denominators[:, None]
 
     def universal_joint_centres(self, angles):
         """Universal-joint centres (crank tips) in the base frame, shape (6, 3) [m]."""

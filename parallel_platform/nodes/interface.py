@@ -14,6 +14,7 @@ REFERENCE_TWIST = '/platform/reference/twist'
 REFERENCE_ACCEL = '/platform/reference/accel'
 ACCEL_COMMAND = '/platform/accel_command'
 MEASURED_ACCEL = '/platform/measured_accel'
+FEEDBACK_REFERENCE = '/platform/feedback/reference'
 IMU = '/platform/imu'
 JOINT_STATES = '/platform/joint_states'
 TORQUE_COMMAND = '/platform/torque_command'
@@ -24,10 +25,11 @@ TRUE_STATE = '/platform/true_state'
 DIAGNOSTICS = '/diagnostics'
 
 #: Control-loop streams: reliable, a short queue (a late sample is useless, a lost one is a
-#: deadline miss that the receiver counts).
+#: deadline miss that the receiver counts), and transient local: a node that joins late (or
+#: finishes its start-up after the first lockstep tick) still gets the last few samples.
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Sensor streams in real time (ROS sensor-data QoS).
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                         reliability=ReliabilityPolicy.BEST_EFFORT,

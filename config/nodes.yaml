@@ -1,0 +1,36 @@
+# Parameters of the graph's nodes, keyed by node name (ros2 run ... --ros-args --params-file).
+# platform_bringup passes this file to every node and overrides rate_hz, mode and the
+# lockstep settings from its command line. Empty file names mean the files of config/.
+platform_simulator:
+  ros__parameters:
+    mode: realtime              # realtime | lockstep
+    rate_hz: 1000.0             # encoder and IMU samples per second
+    lockstep_timeout_s: 2.0     # lockstep: wall time to wait for a period's torque
+    true_state_decimation: 10
+motor_driver:
+  ros__parameters:
+    rate_hz: 1000.0
+    drive_file: ''              # config/drive.yaml: limits, watchdog, stop and park
+    enable_on_start: false      # an operator enables through ~/enable
+dynamics_control:
+  ros__parameters:
+    rate_hz: 1000.0
+    control_file: ''            # config/dynamic_control.yaml: gains
+    executor: serial
+    acceleration_source: feedback
+    anchor_frequency: 0.0       # the feedback node anchors, outside its loop
+acceleration_feedback:
+  ros__parameters:
+    rate_hz: 1000.0
+    design_file: ''             # config/acceleration_feedback.yaml, made for 1 kHz
+    enabled: true
+    tare_time_s: 1.0
+    tare_skip_s: 0.2
+    anchor_frequency: 0.5
+    angular_filter_frequency: 300.0
+    transition_time_s: 0.05
+driving_simulator:
+  ros__parameters:
+    rate_hz: 1000.0
+    profile: seed_steps
+    start_time_s: 1.0

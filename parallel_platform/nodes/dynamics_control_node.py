@@ -1,0 +1,268 @@
+"""Resolved-acceleration dynamic control (seed eq. 3) with the virtual-cut inverse dynamics."""
+
+import dataclasses
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from parallel_platform import dynamics
+from parallel_platform.closed_loop import load_dynamic_control_config
+from parallel_platform.control import (check_reference, DesiredState, ReferenceRejected,
+                                       ResolvedAccelerationController)
+from parallel_platform.kinematics import KinematicsError
+from parallel_platform.loop_statistics import LoopStatistics
+from parallel_platform.model import default_config_dir, load_platform
+from parallel_platform.nodes import conversions, interface
+from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
+                                             guarded, OK, ParameterError, ParameterSpec,
+                                             Rejections, run_node, sim_time_parameter, WARN)
+from parallel_platform.nodes.stamps import StampedBuffer
+from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
+
+PARAMETERS = (
+    ParameterSpec('rate_hz', 1000.0, 'control rate, the rate of the joint states [Hz]',
+                  bounds=(50.0, 2000.0)),
+    ParameterSpec('platform_file', '', 'platform YAML; empty: config/platform.yaml'),
+    ParameterSpec('control_file', '', 'gains YAML; empty: config/dynamic_control.yaml'),
+    ParameterSpec('executor', 'serial', 'leg executor of the inverse dynamics',
+                  choices=dynamics.LEG_EXECUTORS),
+    ParameterSpec('acceleration_source', 'feedback', 'feedback: integrate '
+                  f'{interface.ACCEL_COMMAND} into the pose and twist reference; reference: '
+                  'follow the reference pose, twist and acceleration directly',
+                  choices=('feedback', 'reference')),
+    ParameterSpec('anchor_frequency', 0.0, 'feedback source: pull of the integrated pose '
+                  'towards the reference pose [rad/s]; 0 when the feedback node anchors '
+                  'outside its loop', bounds=(0.0, 10.0)),
+    ParameterSpec('initial_position', [0.0], 'endplate position at rest at start, the '
+                  'forward-kinematics guess [m]; [0.0]: home', bounds=(-5.0, 5.0)),
+)
+
+
+class DynamicsControlNode(Node):
+    """One control cycle per encoder sample: forward kinematics, eq. 3, virtual-cut torques.
+
+    Each ``/platform/joint_states`` sample is answered by one
+    ``/platform/torque_command`` stamped like it (so the simulator measures
+    the sample-to-torque latency) and one ``/platform/state``. The
+    acceleration input of the cycle is the sample with the same stamp: in
+    lockstep the cycle waits for it; in real time it takes the newest one
+    and counts a late input when it is older than the encoder sample.
+    """
+
+    def __init__(self):
+        super().__init__('dynamics_control')
+        self.parameters = values = declare_parameters(self, PARAMETERS)
+        self.lockstep = sim_time_parameter(self)
+        config_dir = default_config_dir()
+        self.platform = load_platform(values['platform_file'] or config_dir / 'platform.yaml')
+        config = load_dynamic_control_config(values['control_file']
+                                             or config_dir / 'dynamic_control.yaml')
+        self.config = config = dataclasses.replace(config, rate=values['rate_hz'])
+        self.period = config.period
+        position = values['initial_position']
+        if position == [0.0]:
+            position = self.platform.home_position
+        elif len(position) != 3:
+            raise ParameterError("parameter 'initial_position': 3 values expected")
+        self.initial_position = np.asarray(position, dtype=float)
+        self.executor_name = values['executor']
+        inverse_dynamics = dynamics.VirtualCutInverseDynamics(
+            self.platform, executor=dynamics.make_leg_executor(self.executor_name,
+                                                               self.platform))
+        self.controller = ResolvedAccelerationController(
+            self.platform, config.gains, config.period, inverse_dynamics=inverse_dynamics,
+            evaluate_dynamics_at=config.evaluate_dynamics_at,
+            velocity_cutoff_frequency=config.velocity_cutoff_frequency)
+        self.integrator = ReferenceIntegrator(
+            ReferenceIntegratorConfig(config.period, values['anchor_frequency']),
+            self.initial_position)
+        self.follow_feedback = values['acceleration_source'] == 'feedback'
+        self.names = interface.ACTUATOR_JOINT_NAMES
+        self.rejections = Rejections(self)
+        self.statistics = LoopStatistics(self.period)
+        self.joint_states = StampedBuffer(16)
+        self.accel_commands = StampedBuffer(64)
+        self.reference_pose = StampedBuffer(64)
+        self.reference_twist = StampedBuffer(64)
+        self.reference_accel = StampedBuffer(64)
+        self.last_cycle_stamp = None
+        self.started = False
+        self.late_inputs = 0
+        self.kinematics_failures = 0
+        self.rejected_references = 0
+        self.last_desired = None
+        self.last_error = ''
+
+        self.torque_publisher = self.create_publisher(JointState, interface.TORQUE_COMMAND,
+                                                      interface.CONTROL_QOS)
+        self.state_publisher = self.create_publisher(Odometry, interface.STATE,
+                                                     interface.CONTROL_QOS)
+        self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
+                                                           interface.DIAGNOSTICS, 10)
+        self._subscribe(JointState, interface.JOINT_STATES, self._on_joint_state,
+                        interface.sensor_qos(self.lockstep))
+        self._subscribe(AccelStamped, interface.ACCEL_COMMAND, self._on_accel_command,
+                        interface.CONTROL_QOS)
+        self._subscribe(PoseStamped, interface.REFERENCE_POSE, self._on_reference_pose,
+                        interface.CONTROL_QOS)
+        self._subscribe(TwistStamped, interface.REFERENCE_TWIST, self._on_reference_twist,
+                        interface.CONTROL_QOS)
+        self._subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._on_reference_accel,
+                        interface.CONTROL_QOS)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(
+            f'{"lockstep" if self.lockstep else "real time"} at {config.rate:g} Hz, executor '
+            f'{self.executor_name}, following '
+            f'{interface.ACCEL_COMMAND if self.follow_feedback else "the reference"}')
+
+    def _subscribe(self, message_type, topic, handler, qos):
+        self.create_subscription(message_type, topic, guarded(self.rejections, topic, handler),
+                                 qos)
+
+    # -- inputs ------------------------------------------------------------------------------
+
+    def _on_joint_state(self, message):
+        angles = conversions.joint_vector(message, 'position', self.names)
+        stamp = conversions.stamp_ns(message.header.stamp)
+        if self.last_cycle_stamp is not None and stamp <= self.last_cycle_stamp:
+            return      # a repeat of an answered sample (lockstep republishes while waiting)
+        self.joint_states.add(stamp, angles)
+        self._run_ready_cycles()
+
+    def _on_accel_command(self, message):
+        self.accel_commands.add(conversions.stamp_ns(message.header.stamp),
+                                conversions.accel_vector(message))
+        self._run_ready_cycles()
+
+    def _on_reference_pose(self, message):
+        self.reference_pose.add(conversions.stamp_ns(message.header.stamp),
+                                conversions.pose_arrays(message))
+        self._run_ready_cycles()
+
+    def _on_reference_twist(self, message):
+        self.reference_twist.add(conversions.stamp_ns(message.header.stamp),
+                                 conversions.twist_vector(message))
+        self._run_ready_cycles()
+
+    def _on_reference_accel(self, message):
+        self.reference_accel.add(conversions.stamp_ns(message.header.stamp),
+                                 conversions.accel_vector(message))
+        self._run_ready_cycles()
+
+    # -- the cycle ---------------------------------------------------------------------------
+
+    def _input(self, stamp):
+        """The cycle's acceleration input ``(value, on_time)``; value None: wait for it."""
+        if self.follow_feedback:
+            exact = self.accel_commands.get(stamp)
+            if exact is not None or self.lockstep:
+                return exact, True
+            latest = self.accel_commands.at_or_before(stamp)
+            return (np.zeros(6) if latest is None else latest), False
+        parts = (self.reference_pose, self.reference_twist, self.reference_accel)
+        exact = [buffer.get(stamp) for buffer in parts]
+        if all(part is not None for part in exact) or self.lockstep:
+            return (None if any(part is None for part in exact) else exact), True
+        latest = [buffer.at_or_before(stamp) for buffer in parts]
+        if any(part is None for part in latest):
+            return None, False
+        return latest, False
+
+    def _run_ready_cycles(self):
+        while True:
+            latest = self.joint_states.latest()
+            if latest is None:
+                return
+            # The oldest unanswered sample: lockstep answers every one in order.
+            pending = [stamp for stamp in self.joint_states.stamps
+                       if self.last_cycle_stamp is None or stamp > self.last_cycle_stamp]
+            if not pending:
+                return
+            stamp = pending[0] if self.lockstep else pending[-1]
+            value, on_time = self._input(stamp)
+            if value is None and self.lockstep:
+                return
+            self._cycle(stamp, self.joint_states.get(stamp), value, on_time)
+
+    def _desired(self, value):
+        if self.follow_feedback:
+            anchor = None
+            reference = self.reference_pose.latest()
+            if reference is not None and self.integrator.config.anchor_frequency > 0.0:
+                twist = self.reference_twist.latest()
+                anchor = DesiredState(reference[1][0], reference[1][1],
+                                      np.zeros(6) if twist is None else twist[1])
+            return self.integrator.step(value, anchor)
+        if value is None:
+            return DesiredState(self.initial_position, np.eye(3))
+        (position, rotation), twist, acceleration = value
+        return DesiredState(position, rotation, twist, acceleration)
+
+    def _cycle(self, stamp, angles, value, on_time):
+        tic = time.perf_counter()
+        self.last_cycle_stamp = stamp
+        if not on_time:
+            self.late_inputs += 1
+        if not self.started:
+            self.controller.reset(angles, self.initial_position, np.eye(3))
+            self.started = True
+        desired = self._desired(value)
+        try:
+            check_reference(self.platform, desired)
+            self.last_desired = desired
+        except ReferenceRejected as error:
+            self.rejected_references += 1
+            self.last_error = f'reference rejected: {error}'
+            self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
+            held = self.last_desired or DesiredState(self.initial_position, np.eye(3))
+            desired = DesiredState(held.position, held.rotation)
+        try:
+            output = self.controller.update(angles, desired)
+        except KinematicsError as error:
+            # No torque: the motor driver's watchdog stops the platform.
+            self.kinematics_failures += 1
+            self.last_error = f'forward kinematics failed: {error}'
+            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
+            self.started = False
+            return
+        self.torque_publisher.publish(conversions.joint_state_msg(
+            stamp, self.names, effort=output.actuator_torques))
+        self.state_publisher.publish(conversions.odometry_msg(
+            stamp, interface.BASE_FRAME, interface.ENDPLATE_FRAME, output.position,
+            output.rotation, output.twist))
+        execution = time.perf_counter() - tic
+        self.statistics.cycle(tic, execution, missed=execution > self.period)
+
+    def _publish_diagnostics(self):
+        values = self.statistics.values()
+        values.update({'executor': self.executor_name, 'late_inputs': self.late_inputs,
+                       'kinematics_failures': self.kinematics_failures,
+                       'rejected_references': self.rejected_references,
+                       'rejected_messages': self.rejections.total()})
+        status = getattr(self.controller.inverse_dynamics.executor, 'status', None)
+        if status is not None:
+            values.update({f'executor_{key}': value for key, value in status().items()})
+        level = ERROR if self.kinematics_failures else (
+            WARN if self.rejected_references or self.statistics.miss_fraction > 0.005 else OK)
+        message = self.last_error or 'running'
+        stamp = self.get_clock().now().nanoseconds
+        self.diagnostics_publisher.publish(diagnostic_array(
+            stamp, [('dynamics_control: loop', level, message, values)]))
+
+    def close(self):
+        """Stop the leg executor (pool workers)."""
+        self.controller.inverse_dynamics.close()
+
+
+def main(args=None):
+    """Console script ``dynamics_control_node``."""
+    return run_node(DynamicsControlNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,160 @@
+"""The only node that commands the motors: limits, enable state, watchdog, controlled stop."""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool, Trigger
+
+from parallel_platform.drive import DriveState, load_drive_limits, MotorDrive
+from parallel_platform.model import default_config_dir, load_platform
+from parallel_platform.nodes import conversions, interface
+from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
+                                             guarded, OK, ParameterSpec, Rejections, run_node,
+                                             sim_time_parameter, WARN)
+
+PARAMETERS = (
+    ParameterSpec('rate_hz', 1000.0, 'control rate [Hz]', bounds=(50.0, 2000.0)),
+    ParameterSpec('platform_file', '', 'platform YAML; empty: config/platform.yaml'),
+    ParameterSpec('drive_file', '', 'limits YAML; empty: config/drive.yaml'),
+    ParameterSpec('enable_on_start', False, 'enable at the first valid command after start-up '
+                  '(lockstep tests); an operator calls ~/enable otherwise. Never re-enables '
+                  'after a stop or fault'),
+)
+
+_LEVEL = {DriveState.ENABLED: OK, DriveState.DISABLED: OK, DriveState.PARKED: OK,
+          DriveState.STOPPING: WARN, DriveState.BRAKED: WARN, DriveState.FAULT: ERROR}
+
+
+class MotorDriverNode(Node):
+    """`parallel_platform.drive.MotorDrive` between ``/platform/torque_command`` and the motors.
+
+    Its back end here is the simulated platform behind ``/platform/motor_torques``
+    and ``/platform/brake``; a real amplifier would replace the two publishers.
+    One `MotorDrive.update` per control period: on each torque command (the
+    output carries the command's stamp, so the simulator measures the whole
+    sample-to-torque latency), or, when commands have stopped for longer than
+    the watchdog timeout, on the node's own timer.
+    """
+
+    def __init__(self):
+        super().__init__('motor_driver')
+        self.parameters = values = declare_parameters(self, PARAMETERS)
+        self.lockstep = sim_time_parameter(self)
+        config_dir = default_config_dir()
+        self.platform = load_platform(values['platform_file'] or config_dir / 'platform.yaml')
+        self.limits = load_drive_limits(values['drive_file'] or config_dir / 'drive.yaml',
+                                        self.platform)
+        self.period = 1.0 / values['rate_hz']
+        self.drive = MotorDrive(self.platform, self.limits, self.period)
+        self.names = interface.ACTUATOR_JOINT_NAMES
+        self.rejections = Rejections(self)
+        self.enable_pending = values['enable_on_start']
+        self.last_update = None
+        self.brake = None
+        self.output = None
+        self.torque_publisher = self.create_publisher(JointState, interface.MOTOR_TORQUES,
+                                                      interface.CONTROL_QOS)
+        self.brake_publisher = self.create_publisher(Bool, interface.BRAKE,
+                                                     interface.LATCHED_QOS)
+        self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
+                                                           interface.DIAGNOSTICS, 10)
+        self.create_subscription(
+            JointState, interface.TORQUE_COMMAND,
+            guarded(self.rejections, interface.TORQUE_COMMAND, self._on_command),
+            interface.CONTROL_QOS)
+        self.create_subscription(
+            JointState, interface.JOINT_STATES,
+            guarded(self.rejections, interface.JOINT_STATES, self._on_joint_state),
+            interface.sensor_qos(self.lockstep))
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.create_service(Trigger, '~/emergency_stop', self._on_emergency_stop)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_timer(self.period, self._on_timer)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._publish(self.drive.update(self._now()), self.get_clock().now().nanoseconds)
+
+    def _now(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # -- inputs ------------------------------------------------------------------------------
+
+    def _on_joint_state(self, message):
+        angles = conversions.joint_vector(message, 'position', self.names)
+        velocities = conversions.joint_vector(message, 'velocity', self.names)
+        stamp = conversions.stamp_ns(message.header.stamp) * 1e-9
+        if not self.drive.joint_state(angles, velocities, stamp):
+            raise conversions.MessageRejected('joint state refused by the drive')
+
+    def _on_command(self, message):
+        torques = conversions.joint_vector(message, 'effort', self.names)
+        now = self._now()
+        if not self.drive.command(torques, now):
+            raise conversions.MessageRejected('torque command refused by the drive')
+        if self.enable_pending:
+            ok, _ = self.drive.enable(now)
+            if ok:
+                self.enable_pending = False
+                self.get_logger().info('enabled at the first valid command (enable_on_start)')
+        self._update(now, conversions.stamp_ns(message.header.stamp))
+
+    def _on_timer(self):
+        now = self._now()
+        if self.last_update is None or now - self.last_update > self.limits.command_timeout:
+            self._update(now, self.get_clock().now().nanoseconds)
+
+    # -- services ----------------------------------------------------------------------------
+
+    def _on_enable(self, request, response):
+        now = self._now()
+        if request.data:
+            response.success, response.message = self.drive.enable(now)
+        else:
+            response.success, response.message = self.drive.disable(now, 'operator disable')
+        self.get_logger().info(f'~/enable {request.data}: {response.message}')
+        return response
+
+    def _on_emergency_stop(self, request, response):
+        response.success, response.message = self.drive.emergency_stop(self._now())
+        self.get_logger().warning(f'emergency stop: {response.message}')
+        return response
+
+    def _on_reset(self, request, response):
+        response.success, response.message = self.drive.reset(self._now())
+        self.get_logger().info(f'reset: {response.message}')
+        return response
+
+    # -- outputs -----------------------------------------------------------------------------
+
+    def _update(self, now, stamp):
+        self.last_update = now
+        self._publish(self.drive.update(now), stamp)
+
+    def _publish(self, output, stamp):
+        if output.brake != self.brake:
+            self.brake = output.brake
+            self.brake_publisher.publish(Bool(data=bool(output.brake)))
+        if self.output is None or output.state != self.output.state:
+            self.get_logger().info(f'drive {output.state.value}: {output.reason}')
+        self.output = output
+        self.torque_publisher.publish(conversions.joint_state_msg(
+            stamp, self.names, effort=output.torques))
+
+    def _publish_diagnostics(self):
+        output = self.output
+        values = {'state': output.state.value, 'brake': output.brake,
+                  'fault': output.fault or '', 'fault_time': output.fault_time or '',
+                  'rejected_messages': self.rejections.total()}
+        values.update(self.drive.counters)
+        self.diagnostics_publisher.publish(diagnostic_array(
+            self.get_clock().now().nanoseconds,
+            [('motor_driver: drive', _LEVEL[output.state], output.reason, values)]))
+
+
+def main(args=None):
+    """Console script ``motor_driver_node``."""
+    return run_node(MotorDriverNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,349 @@
+"""``platform_bringup``: the graph as separate processes on loopback DDS, and its summary."""
+
+import argparse
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from parallel_platform.model import default_config_dir
+
+#: The graph, in start order: (node name, module, needs the design file).
+NODES = (
+    ('platform_simulator', 'parallel_platform.nodes.platform_simulator_node'),
+    ('motor_driver', 'parallel_platform.nodes.motor_driver_node'),
+    ('dynamics_control', 'parallel_platform.nodes.dynamics_control_node'),
+    ('acceleration_feedback', 'hinf_accel.nodes.acceleration_feedback_node'),
+    ('driving_simulator', 'parallel_platform.nodes.driving_simulator_node'),
+    ('rerun_logger', 'parallel_platform.nodes.rerun_logger_node'),
+)
+#: Default DDS domain of a bringup (its own, away from the default 0).
+DEFAULT_DOMAIN_ID = 42
+#: Profile time at which the reference starts moving in lockstep: the accelerometer tare
+#: (acceleration_feedback tare_time_s) is over by then.
+LOCKSTEP_PROFILE_START = 1.0
+#: After a switch of the compensator, the fade and the transient are left out of a phase [s].
+SWITCH_SETTLE = 0.5
+
+
+def parser():
+    """The command line."""
+    result = argparse.ArgumentParser(
+        prog='platform_bringup', description='Start the motion-platform graph (simulated '
+        'platform, motor driver, dynamic control, acceleration feedback, reference '
+        'publisher, Rerun logger) as separate processes on loopback DDS and summarise the run.')
+    result.add_argument('--mode', choices=('realtime', 'lockstep'), default='realtime',
+                        help='realtime: wall clock, nobody waits (default); lockstep: the '
+                        'simulator owns /clock and waits for each period\'s torque')
+    result.add_argument('--profile', default='seed_steps',
+                        choices=('none', 'hold', 'seed_steps', 'sine'),
+                        help='reference profile of driving_simulator_node; none: start no '
+                        'reference publisher (another node drives)')
+    result.add_argument('--duration', type=float, default=10.0,
+                        help='seconds per phase (sim time in lockstep, wall time in realtime)')
+    result.add_argument('--feedback', choices=('on', 'off', 'both'), default='both',
+                        help='both: the profile runs with the compensator on, then it is '
+                        'switched off at run time for a second phase')
+    result.add_argument('--rate-hz', type=float, default=1000.0, help='control rate [Hz]')
+    result.add_argument('--executor', default='serial',
+                        help='leg executor of dynamics_control (see its parameter)')
+    result.add_argument('--design-file', default='',
+                        help='design YAML for the feedback node (made for --rate-hz)')
+    result.add_argument('--rrd', default='', help='write the Rerun recording to this file')
+    result.add_argument('--spawn', action='store_true', help='open a live Rerun viewer')
+    result.add_argument('--summary-json', default='', help='write the summary here')
+    result.add_argument('--domain-id', type=int, default=None,
+                        help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})')
+    result.add_argument('--log-dir', default='', help='write each node\'s output here')
+    result.add_argument('--timeout', type=float, default=600.0,
+                        help='wall-clock bound on the whole run [s]')
+    return result
+
+
+def graph_environment(domain_id):
+    """The environment of every process of the graph: loopback discovery, its own domain."""
+    environment = dict(os.environ)
+    environment['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    environment.pop('ROS_STATIC_PEERS', None)
+    if domain_id is None:
+        domain_id = int(environment.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN_ID))
+    environment['ROS_DOMAIN_ID'] = str(domain_id)
+    environment['PYTHONUNBUFFERED'] = '1'
+    return environment
+
+
+def node_arguments(name, arguments):
+    """``--ros-args`` of one node: the parameter file, then the run's overrides."""
+    lockstep = arguments.mode == 'lockstep'
+    overrides = {'rate_hz': arguments.rate_hz}
+    if lockstep and name != 'platform_simulator':
+        overrides['use_sim_time'] = True
+    if name == 'platform_simulator':
+        overrides['mode'] = arguments.mode
+    elif name == 'motor_driver':
+        overrides['enable_on_start'] = lockstep
+    elif name == 'dynamics_control':
+        overrides['executor'] = arguments.executor
+        overrides['acceleration_source'] = 'feedback'
+    elif name == 'acceleration_feedback':
+        overrides['enabled'] = arguments.feedback != 'off'
+        if arguments.design_file:
+            overrides['design_file'] = arguments.design_file
+    elif name == 'driving_simulator':
+        overrides['profile'] = arguments.profile
+        overrides['start_time_s'] = LOCKSTEP_PROFILE_START if lockstep else 0.5
+    elif name == 'rerun_logger':
+        if arguments.rrd:
+            overrides['rrd_path'] = str(Path(arguments.rrd).resolve())
+        overrides['spawn'] = bool(arguments.spawn)
+    result = ['--ros-args', '--params-file', str(default_config_dir() / 'nodes.yaml')]
+    for key, value in overrides.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        result += ['-p', f'{key}:={text}']
+    return result
+
+
+class Graph:
+    """The child processes; stopped in reverse order, each within a bounded time."""
+
+    def __init__(self, environment, log_dir=None):
+        self.environment = environment
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.processes = {}
+        self.logs = {}
+
+    def start(self, name, module, arguments):
+        """Start one node process."""
+        if self.log_dir:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            output = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
+        else:
+            output = subprocess.DEVNULL
+        self.logs[name] = output
+        self.processes[name] = subprocess.Popen(
+            [sys.executable, '-m', module, *arguments], env=self.environment,
+            stdout=output, stderr=subprocess.STDOUT if self.log_dir else None,
+            start_new_session=True)
+
+    def failed(self):
+        """Names of the processes that have exited."""
+        return [name for name, process in self.processes.items() if process.poll() is not None]
+
+    def stop(self, timeout=10.0):
+        """SIGINT each process, newest first; SIGKILL what is still running after ``timeout``.
+
+        Returns
+        -------
+        dict
+            ``{name: exit code}``.
+        """
+        codes = {}
+        for name in reversed(list(self.processes)):
+            process = self.processes[name]
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+                try:
+                    process.wait(timeout)
+                except subprocess.TimeoutExpired:
+                    os.killpg(process.pid, signal.SIGKILL)
+                    process.wait(5.0)
+            codes[name] = process.returncode
+        for output in self.logs.values():
+            if output is not subprocess.DEVNULL:
+                output.close()
+        return codes
+
+
+def _wait(condition, timeout, graph, what):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if graph.failed():
+            raise RuntimeError(f'{", ".join(graph.failed())} exited while waiting for {what}')
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'timed out after {timeout:g} s waiting for {what}')
+        time.sleep(0.05)
+
+
+def run(arguments):
+    """Start the graph, run the phases, stop it; return the summary (dict)."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    from hinf_accel.design import load_design
+    from platform_graph import summary
+    from platform_graph.monitor import GraphMonitor
+
+    environment = graph_environment(arguments.domain_id)
+    os.environ.update({key: environment[key] for key in
+                       ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
+    os.environ.pop('ROS_STATIC_PEERS', None)
+    lockstep = arguments.mode == 'lockstep'
+    design_path = arguments.design_file or default_config_dir() / 'acceleration_feedback.yaml'
+    design = load_design(design_path)
+    heave_stages = design.axes[summary.HEAVE]
+    bandwidth = float(heave_stages[-1].raw['desired_bandwidth']) if heave_stages else 100.0
+    period = 1.0 / arguments.rate_hz
+    nodes = [(name, module) for name, module in NODES
+             if not (name == 'driving_simulator' and arguments.profile == 'none')
+             and not (name == 'rerun_logger' and not (arguments.rrd or arguments.spawn))]
+
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[])
+    monitor = GraphMonitor(lockstep, context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(monitor)
+    stop_spin = threading.Event()
+
+    def spin():
+        while not stop_spin.is_set():
+            executor.spin_once(timeout_sec=0.05)
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+
+    graph = Graph(environment, arguments.log_dir or None)
+    cpu_start = {}
+    codes = {}
+    try:
+        deferred = None
+        if lockstep:
+            # The simulator starts last and ticks once every other node listens to /clock.
+            nodes = nodes[1:] + nodes[:1]
+        for name, module in nodes:
+            if name == 'driving_simulator' and not lockstep:
+                deferred = (name, module)       # started once the platform is enabled
+                continue
+            extra = []
+            if name == 'platform_simulator' and lockstep:
+                extra = ['-p', f'clock_subscribers:={len(nodes)}']
+            graph.start(name, module, node_arguments(name, arguments) + extra)
+        _wait(lambda: monitor.diagnostic('acceleration_feedback: compensator') is not None,
+              120.0, graph, 'the graph to come up')
+        if not lockstep:
+            _enable(monitor, graph)
+            _wait(lambda: monitor.diagnostic('acceleration_feedback: compensator')[2]
+                  .get('tared') == 'True', 60.0, graph, 'the accelerometer tare')
+            if deferred:
+                graph.start(*deferred, node_arguments(deferred[0], arguments))
+                _wait(lambda: bool(monitor.snapshot()[0]), 60.0, graph, 'the first reference')
+        for name, process in graph.processes.items():
+            cpu_start[name] = summary.cpu_seconds(process.pid)
+        wall_start = time.monotonic()
+        profile_start = (int(LOCKSTEP_PROFILE_START * 1e9) if lockstep
+                         else monitor.now_ns() + int(0.5e9))
+        _wait(lambda: monitor.now_ns() >= profile_start, 60.0, graph, 'the profile start')
+        phases = ['on', 'off'] if arguments.feedback == 'both' else [arguments.feedback]
+        windows = []
+        start = profile_start
+        deadline = time.monotonic() + arguments.timeout
+        for index, phase in enumerate(phases):
+            if index:
+                ok, message = monitor.call(monitor.feedback_client, phase == 'on', 10.0)
+                if not ok:
+                    raise RuntimeError(f'switching the compensator {phase}: {message}')
+                start = monitor.now_ns() + int(SWITCH_SETTLE * 1e9)
+            stop = start + int(arguments.duration * 1e9)
+            windows.append(summary.PhaseWindow(phase, start, stop))
+            _wait(lambda: monitor.now_ns() >= stop, max(1.0, deadline - time.monotonic()),
+                  graph, f'the end of the feedback-{phase} phase')
+        wall = time.monotonic() - wall_start
+        cpu = {name: (summary.cpu_seconds(process.pid) - cpu_start[name]) / wall
+               for name, process in graph.processes.items() if process.poll() is None}
+        time.sleep(0.3)       # the last samples in flight
+        reference, measured = monitor.snapshot()
+        errors = summary.rms_errors(reference, measured, period, bandwidth, windows)
+        simulator = monitor.diagnostic('platform_simulator: loop')
+        controller = monitor.diagnostic('dynamics_control: loop')
+        result = {
+            'mode': arguments.mode, 'rate_hz': arguments.rate_hz,
+            'duration_s': arguments.duration, 'profile': arguments.profile,
+            'wall_time_s': wall,
+            'deadline_miss_fraction': _number(simulator, 'deadline_miss_fraction'),
+            'latency_ms': {'p50': _number(simulator, 'latency_ms_p50'),
+                           'p99': _number(simulator, 'latency_ms_p99'),
+                           'max': _number(simulator, 'latency_ms_max')},
+            'controller': {key: _number(controller, key) for key in (
+                'rate_hz', 'execution_ms_p50', 'execution_ms_p99', 'deadline_miss_fraction',
+                'late_inputs')},
+            'rms_error_feedback': errors.get('on', float('nan')),
+            'rms_error_off': errors.get('off', float('nan')),
+            'cpu_cores': cpu,
+        }
+        if 'on' in errors and 'off' in errors:
+            result['rms_ratio'] = errors['off'] / errors['on']
+        return result
+    finally:
+        codes = graph.stop()
+        stop_spin.set()
+        spinner.join(2.0)
+        executor.remove_node(monitor)
+        monitor.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=context)
+        bad = {name: code for name, code in codes.items() if code not in (0, None)}
+        if bad:
+            print(f'platform_bringup: nodes exited with {bad}', file=sys.stderr)
+
+
+def _enable(monitor, graph):
+    deadline = time.monotonic() + 30.0
+    message = ''
+    while time.monotonic() < deadline:
+        ok, message = monitor.call(monitor.enable_client, True, 5.0)
+        if ok:
+            return
+        if graph.failed():
+            break
+        time.sleep(0.2)
+    raise RuntimeError(f'the motor driver did not enable: {message}')
+
+
+def _number(diagnostic, key):
+    if diagnostic is None or key not in diagnostic[2]:
+        return float('nan')
+    try:
+        return float(diagnostic[2][key])
+    except ValueError:
+        return float('nan')
+
+
+def format_summary(result):
+    """The summary as a few lines of text."""
+    lines = [f"mode {result['mode']}, {result['rate_hz']:g} Hz, profile {result['profile']}, "
+             f"{result['duration_s']:g} s per phase ({result['wall_time_s']:.1f} s wall)",
+             f"heave RMS error against G_D: feedback on {result['rms_error_feedback']:.3f}, "
+             f"off {result['rms_error_off']:.3f} m/s^2"
+             + (f" ({result['rms_ratio']:.1f}x)" if 'rms_ratio' in result else ''),
+             f"deadline misses {result['deadline_miss_fraction'] * 100:.2f} %, sample-to-torque "
+             f"latency p50 {result['latency_ms']['p50']:.2f} ms, p99 "
+             f"{result['latency_ms']['p99']:.2f} ms",
+             f"controller: {result['controller']['rate_hz']:.0f} Hz, cycle p50 "
+             f"{result['controller']['execution_ms_p50']:.3f} ms, p99 "
+             f"{result['controller']['execution_ms_p99']:.3f} ms",
+             'CPU cores: ' + ', '.join(f'{name} {value:.2f}'
+                                       for name, value in result['cpu_cores'].items())]
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Console script ``platform_bringup``."""
+    arguments = parser().parse_args(argv)
+    if arguments.duration <= 0.0:
+        parser().error('--duration must be > 0')
+    try:
+        result = run(arguments)
+    except RuntimeError as error:
+        print(f'platform_bringup: {error}', file=sys.stderr)
+        return 1
+    print(format_summary(result))
+    if arguments.summary_json:
+        Path(arguments.summary_json).parent.mkdir(parents=True, exist_ok=True)
+        Path(arguments.summary_json).write_text(json.dumps(result, indent=2) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,85 @@
+"""What a graph run measured: RMS acceleration error against G_D per phase, timing, CPU."""
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from hinf_accel import two_dof
+
+HEAVE = 2
+
+
+def desired_response(reference, period, bandwidth):
+    """``reference`` (n,) filtered by the desired response ``G_D`` (zero-order hold, from rest).
+
+    Parameters
+    ----------
+    reference : numpy.ndarray, shape (n,)
+        Reference acceleration per control period [m/s^2].
+    period : float
+        Control period [s].
+    bandwidth : float
+        ``G_D`` bandwidth [rad/s] (the design file's ``desired_bandwidth``).
+    """
+    system = control.c2d(control.ss(two_dof.desired_response(bandwidth)), period)
+    return np.ravel(control.forced_response(system, U=np.asarray(reference, dtype=float))
+                    .outputs)
+
+
+@dataclass(frozen=True)
+class PhaseWindow:
+    """A stretch of a run with one compensator state, in stamps [ns]."""
+
+    name: str
+    start: int
+    stop: int
+
+
+def rms_errors(reference, measured, period, bandwidth, windows, axis=HEAVE):
+    """RMS of measured minus ``G_D``-filtered reference per window, one axis.
+
+    ``reference`` maps each command stamp to the user reference that command
+    was computed from, ``measured`` each IMU sample stamp to the measured
+    endplate acceleration. Sample ``t_k`` of the measurement describes the
+    instant ``t_k``, and so does ``G_D`` applied to the references up to
+    command ``k`` (the alignment of `hinf_accel.step_test`): both are joined
+    on their stamps.
+
+    Parameters
+    ----------
+    reference, measured : dict
+        ``{stamp_ns: numpy.ndarray (6,)}``.
+    period : float
+        Control period [s].
+    bandwidth : float
+        ``G_D`` bandwidth of the axis [rad/s].
+    windows : sequence of PhaseWindow
+    axis : int
+        0..5; heave by default.
+
+    Returns
+    -------
+    dict
+        ``{window name: RMS [m/s^2 or rad/s^2]}``; NaN for a window with no samples.
+    """
+    stamps = np.array(sorted(reference), dtype=np.int64)
+    if not stamps.size:
+        return {window.name: float('nan') for window in windows}
+    values = np.array([reference[stamp][axis] for stamp in stamps])
+    desired = dict(zip(stamps.tolist(), desired_response(values, period, bandwidth)))
+    result = {}
+    for window in windows:
+        errors = [measured[stamp][axis] - desired[stamp] for stamp in sorted(measured)
+                  if window.start <= stamp < window.stop and stamp in desired]
+        result[window.name] = float(np.sqrt(np.mean(np.square(errors)))) if errors \
+            else float('nan')
+    return result
+
+
+def cpu_seconds(pid):
+    """User plus system CPU time of a process so far [s] (Linux ``/proc``)."""
+    import os
+    with open(f'/proc/{pid}/stat', encoding='ascii') as stream:
+        fields = stream.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')

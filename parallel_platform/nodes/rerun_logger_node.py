@@ -15,6 +15,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 import rerun as rr
 import rerun.blueprint as rrb
 from sensor_msgs.msg import Imu, JointState
@@ -205,7 +206,7 @@ class RerunLoggerNode(Node):
 
         sensor = interface.sensor_qos(self.lockstep)
         self._subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._on_reference_accel,
-                        sensor)
+                        sensor, every_sample=True)
         self._subscribe(AccelStamped, interface.ACCEL_COMMAND,
                         self._accel_handler(interface.ACCEL_COMMAND, 'command'), sensor)
         self._subscribe(AccelStamped, interface.MEASURED_ACCEL,
@@ -220,7 +221,8 @@ class RerunLoggerNode(Node):
                         sensor)
         self._subscribe(Odometry, interface.STATE, self._on_state, sensor)
         self._subscribe(Odometry, interface.TRUE_STATE, self._on_true_state, sensor)
-        self._subscribe(DiagnosticArray, interface.DIAGNOSTICS, self._on_diagnostics, 50)
+        self._subscribe(DiagnosticArray, interface.DIAGNOSTICS, self._on_diagnostics, 50,
+                        every_sample=True)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
                                                            interface.DIAGNOSTICS, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -344,19 +346,30 @@ class RerunLoggerNode(Node):
                              ('plots/imu/angular_velocity', ('x', 'y', 'z'))):
             rec.log(path, rr.SeriesLines(names=list(labels)), static=True)
 
-    def _subscribe(self, message_type, topic, handler, qos):
+    def _subscribe(self, message_type, topic, handler, qos, every_sample=False):
+        """Subscribe ``handler(message, keep)``; ``keep`` on every ``decimation``-th sample.
+
+        Unless the handler needs ``every_sample``, the subscription is raw and
+        only the kept samples are deserialised: the other ones cost a counter.
+        """
         self.counts[topic] = 0
+        raw = not every_sample and self.decimation > 1
 
         def timed(message):
             start = time.perf_counter_ns()
             count = self.counts[topic]
             self.counts[topic] = count + 1
+            keep = count % self.decimation == 0
             try:
-                handler(message, count % self.decimation == 0)
+                if raw:
+                    if keep:
+                        handler(deserialize_message(message, message_type), True)
+                else:
+                    handler(message, keep)
             finally:
                 self.callback_cost.add((time.perf_counter_ns() - start) * 1e-3)
         self.create_subscription(message_type, topic, guarded(self.rejections, topic, timed),
-                                 qos)
+                                 qos, raw=raw)
 
     # -- callbacks (cheap: convert, append) --------------------------------------------------
 

@@ -21,10 +21,12 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
+import pinocchio as pin
 
 from parallel_platform.closed_loop import (build_controller,
                                            load_default_dynamic_control_config,
                                            sine_trajectory)
+from parallel_platform.control import DesiredState
 from parallel_platform.drive import DriveState, load_default_drive_limits, MotorDrive
 from parallel_platform.guards import (ForwardKinematicsHold, load_default_guard_config,
                                       WorkspaceGuard)
@@ -34,7 +36,8 @@ from parallel_platform.simulator import load_default_simulator_config, PlatformS
 
 #: Fault scenarios, in table order.
 SCENARIOS = ('operator_disable', 'command_stream_stops', 'joint_state_stream_stops',
-             'nan_command_burst', 'emergency_stop', 'inconsistent_joint_reading')
+             'nan_command_burst', 'emergency_stop', 'inconsistent_joint_reading',
+             'controller_kinematics_fails', 'reference_far_outside')
 DESCRIPTIONS = {
     'operator_disable': 'operator disable mid-motion (no fault)',
     'command_stream_stops': 'torque-command stream stops',
@@ -42,7 +45,15 @@ DESCRIPTIONS = {
     'nan_command_burst': 'burst of 50 NaN torque commands',
     'emergency_stop': 'emergency stop mid-motion at 1 g',
     'inconsistent_joint_reading': 'inconsistent joint reading (crank 0 + 1 rad: FK fails)',
+    'controller_kinematics_fails': "controller's FK fails (its reading only), held 5 cycles",
+    'reference_far_outside': 'reference far outside the workspace (0.5 m up, 30 deg pitch), '
+                             'operator disable 1 s later',
 }
+#: Where the far-outside reference jumps to: offset from home [m] and pitch [rad].
+OUTSIDE_OFFSET = np.array([0.1, 0.0, 0.5])
+OUTSIDE_PITCH = math.radians(30.0)
+#: Time from the outside reference to the operator's disable [s].
+OUTSIDE_HOLD = 1.0
 HEAVE_AMPLITUDE = 0.10                                          # m
 HEAVE_FREQUENCY = math.sqrt(9.81 / HEAVE_AMPLITUDE) / (2.0 * math.pi)  # Hz: 1 g peak
 NAN_BURST_PERIODS = 50
@@ -71,6 +82,8 @@ class FaultRun:
     watchdog_lateness : float or None
         For a stream that stops: reaction instant minus (last valid message +
         its timeout) [s].
+    stop_instant : float or None
+        First drive output after the injection that is not ENABLED [s].
     deceleration_phase_end : float or None
         Instant from which no crank may exceed the park speed [s]: the
         drive's own bound for a controlled stop; for a brake stop, the brake
@@ -85,12 +98,16 @@ class FaultRun:
     brakes : numpy.ndarray of bool
     final_output : parallel_platform.drive.DriveOutput
     counters : dict
+        The drive's counters at the end.
+    clips : int
+        References the workspace guard clipped.
     """
 
     scenario: str
     fault_time: float
     reaction_time: object
     watchdog_lateness: object
+    stop_instant: object
     deceleration_phase_end: object
     times: np.ndarray
     crank_angles: np.ndarray
@@ -102,6 +119,7 @@ class FaultRun:
     brakes: np.ndarray
     final_output: object
     counters: dict
+    clips: int
     home_position: np.ndarray
     park_angles: np.ndarray
     park_speed: float
@@ -127,23 +145,18 @@ class FaultRun:
         return float(np.max(np.abs(self.crank_velocities[mask]))) if mask.any() else 0.0
 
     @property
-    def reaction_instant(self):
-        """Instant of the reaction [s] (None without one)."""
-        return None if self.reaction_time is None else self.fault_time + self.reaction_time
-
-    @property
     def slow_from(self):
-        """First instant after the reaction from which no crank exceeds the park speed [s].
+        """First instant after the stop began from which no crank exceeds the park speed [s].
 
-        The measured end of the deceleration phase (None without a reaction).
+        The measured end of the deceleration phase (None without a stop).
         """
-        if self.reaction_time is None:
+        if self.stop_instant is None:
             return None
-        mask = self.after(self.reaction_instant)
+        mask = self.after(self.stop_instant)
         fast = np.max(np.abs(self.crank_velocities), axis=1) > self.park_speed
         indices = np.flatnonzero(fast & mask)
         if len(indices) == 0:
-            return self.reaction_instant
+            return self.stop_instant
         last = indices[-1] + 1
         return float(self.times[last]) if last < len(self.times) else math.inf
 
@@ -230,23 +243,37 @@ def run_fault(scenario, platform=None, simulator_config=None, control_config=Non
     series = {name: [] for name in ('times', 'crank_angles', 'crank_velocities',
                                     'motor_velocities', 'torques', 'positions', 'states',
                                     'brakes')}
-    reaction_time = phase_end = None
+    stop_instant = phase_end = first_clip = None
+    clips = 0
+    outside_disable_step = fault_step + int(round(OUTSIDE_HOLD / period))
     resting = 0
     output = None
     for step in range(last_step + 1):
         now = step * period
         faulty = step >= fault_step
         reading = simulator.encoder_angles()
+        controller_reading = reading.copy()
         if scenario == 'inconsistent_joint_reading' and faulty:
             reading[0] += INCONSISTENT_OFFSET
+        if scenario in ('inconsistent_joint_reading', 'controller_kinematics_fails') and faulty:
+            controller_reading[0] += INCONSISTENT_OFFSET
         if not (scenario == 'joint_state_stream_stops' and faulty):
             drive.joint_state(reading, None, now)
         following = drive.state in (DriveState.DISABLED, DriveState.ENABLED)
         if following and not (scenario == 'command_stream_stops' and faulty):
             index = min(max(0, step - enable_step), len(reference) - 1)
-            desired, _, _ = workspace.clip_reference(reference.state(index))
+            wanted = reference.state(index)
+            if scenario == 'reference_far_outside' and faulty:
+                wanted = DesiredState(platform.home_position + OUTSIDE_OFFSET,
+                                      pin.rpy.rpyToMatrix(0.0, OUTSIDE_PITCH, 0.0))
+            desired, clipped, _ = workspace.clip_reference(wanted)
+            if clipped:
+                clips += 1
+                if first_clip is None:
+                    first_clip = now
             try:
-                decision = hold.update(True, controller.update(reading, desired).actuator_torques)
+                decision = hold.update(True, controller.update(controller_reading,
+                                                               desired).actuator_torques)
             except KinematicsError as error:
                 decision = hold.update(False, error=str(error))
             if decision.request_stop:
@@ -265,9 +292,11 @@ def run_fault(scenario, platform=None, simulator_config=None, control_config=Non
             drive.emergency_stop(now, 'button pressed mid-motion')
         if step == fault_step and scenario == 'operator_disable':
             drive.disable(now, 'operator')
+        if step == outside_disable_step and scenario == 'reference_far_outside':
+            drive.disable(now, 'operator, after the clipped reference')
         output = drive.update(now)
-        if faulty and reaction_time is None and output.state is not DriveState.ENABLED:
-            reaction_time = now - fault_instant
+        if faulty and stop_instant is None and output.state is not DriveState.ENABLED:
+            stop_instant = now
             if output.brake and output.state is not DriveState.STOPPING:
                 phase_end = now + BRAKE_RING_DOWN  # braked at once
         if phase_end is None and drive.deceleration_phase_end is not None:
@@ -291,18 +320,23 @@ def run_fault(scenario, platform=None, simulator_config=None, control_config=Non
                                         DriveState.FAULT))
         resting = resting + 1 if faulty and at_rest else 0
         if resting >= REST_CHECK_PERIODS and (
-                now - fault_instant - reaction_time >= MIN_RECORD_AFTER_REACTION):
+                now - stop_instant >= MIN_RECORD_AFTER_REACTION):
             break
+    reaction_time = None if stop_instant is None else stop_instant - fault_instant
+    if scenario == 'reference_far_outside':
+        # The guard's clip is the reaction; the stop is the operator's, later.
+        reaction_time = None if first_clip is None else first_clip - fault_instant
     watchdog_lateness = None
-    if timeout is not None and reaction_time is not None:
+    if timeout is not None and stop_instant is not None:
         last_message = fault_instant - period
-        watchdog_lateness = fault_instant + reaction_time - last_message - timeout
+        watchdog_lateness = stop_instant - last_message - timeout
     arrays = {name: np.array(values) for name, values in series.items()
               if name not in ('states', 'brakes')}
     return FaultRun(scenario=scenario, fault_time=fault_instant, reaction_time=reaction_time,
-                    watchdog_lateness=watchdog_lateness, deceleration_phase_end=phase_end,
+                    watchdog_lateness=watchdog_lateness, stop_instant=stop_instant,
+                    deceleration_phase_end=phase_end,
                     states=tuple(series['states']), brakes=np.array(series['brakes']),
-                    final_output=output, counters=dict(drive.counters),
+                    final_output=output, counters=dict(drive.counters), clips=clips,
                     home_position=platform.home_position.copy(),
                     park_angles=limits.park_angles.copy(), park_speed=limits.park_speed,
                     period=period, **arrays)
@@ -310,7 +344,10 @@ def run_fault(scenario, platform=None, simulator_config=None, control_config=Non
 
 def _reaction(run):
     output = run.final_output
-    return f'{output.fault or "-"}: {output.reason}'
+    text = f'{output.fault or "-"}: {output.reason}'
+    if run.clips:
+        text = f'guard clipped {run.clips} references to the workspace edge; then {text}'
+    return text
 
 
 def table(runs, limits):
@@ -327,10 +364,10 @@ def table(runs, limits):
                     else f'{run.watchdog_lateness / run.period:.1f}')
         reaction = '' if run.reaction_time is None else f'{1e3 * run.reaction_time:.1f}'
         phase = ''
-        if run.reaction_time is not None:
-            phase = f'{1e3 * (run.slow_from - run.reaction_instant):.0f}'
+        if run.stop_instant is not None:
+            phase = f'{1e3 * (run.slow_from - run.stop_instant):.0f}'
             if run.deceleration_phase_end is not None:
-                phase += (f' ({1e3 * (run.deceleration_phase_end - run.reaction_instant):.0f})')
+                phase += f' ({1e3 * (run.deceleration_phase_end - run.stop_instant):.0f})'
         rest = (f'{output.state.value}, brake {"on" if output.brake else "off"}, crank speed '
                 f'{run.final_speed:.3f} rad/s, '
                 f'{math.degrees(run.distance_from_park):.2f} deg from park, '

@@ -347,3 +347,57 @@ def test_request_stop_and_disable(platform, limits, home_angles):
     assert ok and drive.state is DriveState.STOPPING and drive.fault is None
     assert drive.request_stop(now, 'late') == (True, 'already stopping')
     assert drive.enable(now)[0] is False
+
+
+def _run_static(drive, angles, holding, start, seconds):
+    """Feed a static joint state and holding commands; return the last output."""
+    output = None
+    for step in range(1, int(round(seconds / PERIOD)) + 1):
+        t = start + step * PERIOD
+        drive.joint_state(angles, np.zeros(6), t)
+        drive.command(holding, t)
+        output = drive.update(t)
+    return output, t
+
+
+def test_disable_at_the_park_pose_parks_and_enables_again(platform, limits):
+    park = limits.park_angles
+    drive, holding, now = _ready_drive(platform, limits, park)
+    output, now = _run_static(drive, park, holding, now, 0.05)
+    assert output.state is DriveState.ENABLED and not output.brake
+    ok, message = drive.disable(now, 'end of ride')
+    assert ok and drive.state is DriveState.STOPPING
+    output, now = _run_static(drive, park, holding, now, 2.0 * limits.brake_engage_time)
+    assert output.state is DriveState.PARKED and output.brake and not np.any(output.torques)
+    assert output.fault is None and 'parked' in output.reason
+    ok, message = drive.enable(now)
+    assert ok, message
+    drive.emergency_stop(now, 'test')
+    output, now = _run_static(drive, park, holding, now, 2.0 * limits.brake_engage_time)
+    assert output.state is DriveState.FAULT
+    ok, message = drive.reset(now)
+    assert ok and drive.state is DriveState.DISABLED and 'park' in message
+
+
+def test_an_emergency_stop_during_a_lowering_stop_stops_in_place(platform, limits,
+                                                                 home_angles):
+    drive, holding, now = _ready_drive(platform, limits, home_angles)
+    drive.disable(now)
+    output, now = _run_static(drive, home_angles, holding, now, 0.01)
+    assert output.state is DriveState.STOPPING and 'park' in output.reason
+    drive.emergency_stop(now, 'test')
+    output, now = _run_static(drive, home_angles, holding, now, 0.2)
+    assert output.state is DriveState.FAULT and output.fault == 'emergency_stop'
+    assert 'braked in place' in output.reason and not np.any(output.torques)
+
+
+def test_a_frozen_encoder_during_a_stop_brakes_on_the_tracking_limit(platform, limits,
+                                                                     home_angles):
+    drive, holding, now = _ready_drive(platform, limits, home_angles)
+    drive.disable(now)
+    lowering = (limits.stop_tracking_limit / limits.lowering_speed
+                + limits.lowering_speed / limits.park_acceleration)
+    output, now = _run_static(drive, home_angles, holding, now, lowering + 0.1)
+    assert output.state is DriveState.FAULT and output.fault == 'stop_tracking'
+    assert 'from the stop reference' in output.reason
+    assert drive.counters['tracking_faults'] == 1

@@ -29,7 +29,9 @@ _SPEC = importlib.util.spec_from_file_location(
 fault_table = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(fault_table)
 
-CONTROLLED_STOPS = ('operator_disable', 'command_stream_stops', 'nan_command_burst')
+CONTROLLED_STOPS = ('operator_disable', 'command_stream_stops', 'nan_command_burst',
+                    'controller_kinematics_fails')
+WITHOUT_FAULT = ('operator_disable', 'reference_far_outside')
 BRAKE_STOPS = ('joint_state_stream_stops', 'inconsistent_joint_reading')
 
 
@@ -76,7 +78,7 @@ def test_limits_hold_and_the_platform_ends_at_rest(runs, limits, drive, scenario
     final = run.final_output
     assert final.brake and not np.any(final.torques)
     assert final.state in (DriveState.PARKED, DriveState.BRAKED, DriveState.FAULT)
-    assert (final.fault is None) == (scenario == 'operator_disable')
+    assert (final.fault is None) == (scenario in WITHOUT_FAULT)
     assert run.final_speed < 0.1
     assert final.reason
 
@@ -84,7 +86,7 @@ def test_limits_hold_and_the_platform_ends_at_rest(runs, limits, drive, scenario
 @pytest.mark.parametrize('scenario', CONTROLLED_STOPS)
 def test_a_controlled_stop_lowers_to_the_park_pose(runs, limits, drive, scenario):
     run = runs(scenario)
-    phase = run.deceleration_phase_end - run.reaction_instant
+    phase = run.deceleration_phase_end - run.stop_instant
     assert 0.0 < phase <= drive.deceleration_bound(lower=True)
     assert run.distance_from_park <= limits.park_tolerance
     assert run.rest_offset[2] == pytest.approx(-0.12, abs=0.005)
@@ -92,7 +94,7 @@ def test_a_controlled_stop_lowers_to_the_park_pose(runs, limits, drive, scenario
     # still ring down a little (measured 0.027 rad/s at most over the last 0.1 s).
     assert run.final_speed <= 2.5 * limits.rest_velocity
     assert not np.any(run.motor_velocities[-fault_table.REST_CHECK_PERIODS:])
-    expected = DriveState.PARKED if scenario == 'operator_disable' else DriveState.FAULT
+    expected = DriveState.PARKED if scenario in WITHOUT_FAULT else DriveState.FAULT
     assert run.final_output.state is expected
     assert 'park' in run.final_output.reason
     # The stop never drives the platform on into the workspace edge.
@@ -117,7 +119,7 @@ def test_where_lowering_is_impossible_the_drive_brakes(runs, limits, scenario):
     assert run.final_output.fault == expected
     assert run.final_output.state is DriveState.FAULT
     assert 'braked where it is' in run.final_output.reason
-    braked = run.after(run.reaction_instant + run.period)
+    braked = run.after(run.stop_instant + run.period)
     assert run.brakes[braked].all()
     assert not np.any(run.motor_velocities[braked])  # the held motor shafts stop at once
     if scenario == 'joint_state_stream_stops':
@@ -134,7 +136,7 @@ def test_emergency_stop_mid_motion_stops_in_place(runs, limits, drive):
     assert run.final_output.fault == 'emergency_stop'
     assert run.final_output.state is DriveState.FAULT
     assert 'braked in place' in run.final_output.reason
-    phase = run.deceleration_phase_end - run.reaction_instant
+    phase = run.deceleration_phase_end - run.stop_instant
     assert 0.0 < phase <= drive.deceleration_bound(lower=False)
     assert run.overshoot < 0.02  # stops within 2 cm of where the button was pressed
     assert run.distance_from_park > math.radians(10.0)
@@ -145,3 +147,22 @@ def test_the_fault_table_names_every_run(runs, limits):
     assert text.count('\n| ') == len(fault_table.SCENARIOS) + 1
     for scenario in fault_table.SCENARIOS:
         assert fault_table.DESCRIPTIONS[scenario] in text
+
+
+def test_a_controller_losing_forward_kinematics_holds_then_asks_for_a_stop(runs):
+    run = runs('controller_kinematics_fails')
+    hold_cycles = fault_table.load_default_guard_config().forward_kinematics_hold_cycles
+    # The last good command is held for hold_cycles periods; the next failure asks.
+    assert run.reaction_time == pytest.approx(hold_cycles * run.period)
+    assert run.final_output.fault == 'stop_requested'
+    assert 'forward kinematics failed' in run.final_output.reason
+    assert run.counters['stop_requests'] == 1
+
+
+def test_a_reference_far_outside_is_clipped_never_followed(runs, platform):
+    run = runs('reference_far_outside')
+    assert run.clips > 0 and run.reaction_time == 0.0
+    # Held at the workspace edge until the operator's disable, never beyond it.
+    offsets = run.positions - platform.home_position
+    assert np.max(np.abs(offsets)) <= platform.workspace_translation + 0.01
+    assert run.final_output.state is DriveState.PARKED and run.final_output.fault is None

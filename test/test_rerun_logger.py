@@ -4,6 +4,7 @@ import os
 from pathlib import Path
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -166,28 +167,25 @@ def _entity_columns(rrd):
     return columns
 
 
-def test_rrd_from_a_synthetic_stream_verifies_and_holds_the_entities(tmp_path, ros_context):
-    rrd = tmp_path / 'out' / 'run.rrd'
-    log = open(tmp_path / 'logger.log', 'w')
-    process = subprocess.Popen(
-        _logger_command(f'rrd_path:={rrd}', f'blueprint_path:={tmp_path / "run.rbl"}',
-                        'decimation:=2', 'flush_period_s:=0.05',
-                        params_file=CONFIG / 'rerun_logger_node.yaml'),
-        env=_environment(), stdout=log, stderr=subprocess.STDOUT)
+def _feed_logger(ros_context, log_path, *parameters, params_file=None):
+    """Run the logger on a synthetic stream until it reports every topic, stop it; its log."""
+    log = open(log_path, 'w')
+    process = subprocess.Popen(_logger_command(*parameters, params_file=params_file),
+                               env=_environment(), stdout=log, stderr=subprocess.STDOUT)
     feeder = _Feeder(ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(feeder.node)
     try:
         deadline = time.monotonic() + START_TIMEOUT
         while not feeder.all_matched():
-            assert process.poll() is None, (tmp_path / 'logger.log').read_text()
+            assert process.poll() is None, log_path.read_text()
             assert time.monotonic() < deadline, 'the logger never subscribed'
             executor.spin_once(timeout_sec=0.05)
         k = 0
         # Until the logger says (on /diagnostics) that it received every stream; at least 50
         # rounds so that decimation and the G_D filter run on a few samples.
         while k < 50 or not feeder.logger_has_everything():
-            assert process.poll() is None, (tmp_path / 'logger.log').read_text()
+            assert process.poll() is None, log_path.read_text()
             assert time.monotonic() < deadline, f'logger status: {feeder.logger_status}'
             feeder.publish_round(k)
             k += 1
@@ -197,9 +195,17 @@ def test_rrd_from_a_synthetic_stream_verifies_and_holds_the_entities(tmp_path, r
         log.close()
         executor.shutdown(timeout_sec=1.0)
         feeder.node.destroy_node()
-    output = (tmp_path / 'logger.log').read_text()
+    output = log_path.read_text()
     assert code == 0, output
     assert 'rows logged' in output
+    return output
+
+
+def test_rrd_from_a_synthetic_stream_verifies_and_holds_the_entities(tmp_path, ros_context):
+    rrd = tmp_path / 'out' / 'run.rrd'
+    _feed_logger(ros_context, tmp_path / 'logger.log', f'rrd_path:={rrd}',
+                 f'blueprint_path:={tmp_path / "run.rbl"}', 'decimation:=2',
+                 'flush_period_s:=0.05', params_file=CONFIG / 'rerun_logger_node.yaml')
     verified = _rerun('rrd', 'verify', str(rrd))
     assert verified.returncode == 0, verified.stdout + verified.stderr
     columns = _entity_columns(rrd)
@@ -268,3 +274,42 @@ def test_g_d_reference_matches_the_offline_zero_order_hold_filter(tmp_path):
         node.close()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def _free_port():
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
+def test_connect_streams_to_a_loopback_grpc_server(tmp_path, ros_context):
+    """``connect`` to a Rerun gRPC server on 127.0.0.1 (the CLI saving what it receives)."""
+    port = _free_port()
+    received = tmp_path / 'received.rrd'
+    server_log = open(tmp_path / 'server.log', 'w')
+    server = subprocess.Popen([str(RERUN), '--bind', '127.0.0.1', '--port', str(port),
+                               '--save', str(received)], env=dict(os.environ, CI='1'),
+                              stdout=server_log, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + START_TIMEOUT
+        while not _listening(port):
+            assert server.poll() is None, (tmp_path / 'server.log').read_text()
+            assert time.monotonic() < deadline, 'the Rerun server never listened'
+            time.sleep(0.1)
+        _feed_logger(ros_context, tmp_path / 'logger.log',
+                     f'connect:=rerun+http://127.0.0.1:{port}/proxy', 'decimation:=1',
+                     'flush_period_s:=0.05')
+    finally:
+        _stop(server)
+        server_log.close()
+    paths = set(_entity_columns(received))
+    assert {'/world/platform/endplate', '/world/platform/leg_0/crank',
+            '/plots/accel/heave/desired', '/plots/accel/heave/measured'} <= paths, sorted(paths)
+
+
+def _listening(port):
+    try:
+        with socket.create_connection(('127.0.0.1', port), timeout=0.2):
+            return True
+    except OSError:
+        return False

@@ -456,13 +456,15 @@ def _block_bytes(count):
 def _worker_main(platform, leg_indices, shm_name, wake_reader, policy):
     """Worker process: own the fused model of ``leg_indices``, serve cycles until told to stop.
 
-    Waiting policy (``policy`` dict, seconds): after a cycle, sleep on the wake
-    pipe until ``wake_margin`` before the predicted next dispatch (last
-    dispatch plus last interval), then spin on the sequence counter (pure spin
-    for ``spin_pure``, then spin with ``sched_yield`` up to ``spin_window``),
-    then sleep on the pipe with a back-off doubling up to ``max_sleep``. The
-    parent writes the pipe only when the worker says it sleeps. End of file
-    on the pipe means the parent is gone: exit.
+    Waiting policy (``policy`` dict, seconds): after a cycle, if the last
+    three dispatches were evenly spaced (a periodic control loop), sleep on
+    the wake pipe until ``wake_margin`` before the next one is due; then spin
+    on the sequence counter (pure spin for ``spin_pure``, then spin with
+    ``sched_yield`` up to ``spin_window``); then sleep on the pipe with a
+    back-off doubling from 1 ms up to ``max_sleep``. The parent writes the
+    pipe only when the worker says it sleeps: at the start of each cycle's
+    forward kinematics (a heads-up some 40 us before the dispatch) and at the
+    dispatch. End of file on the pipe means the parent is gone: exit.
     """
     kinematics = PlatformKinematics(platform)
     model = FusedLegModel(platform, kinematics, build_leg_chains(platform, kinematics),
@@ -482,7 +484,7 @@ def _worker_main(platform, leg_indices, shm_name, wake_reader, policy):
     max_sleep = policy['max_sleep']
     seen = int(control[_SEQUENCE])
     control[_READY] = os.getpid()
-    last_dispatch = previous_dispatch = 0
+    last_dispatch = previous_dispatch = before_previous = 0
     clock = time.monotonic_ns
 
     def sleep(timeout_s):
@@ -504,8 +506,10 @@ def _worker_main(platform, leg_indices, shm_name, wake_reader, policy):
     while not control[_STOP]:
         if control[_SEQUENCE] == seen:
             now = clock()
-            if last_dispatch and previous_dispatch:
-                wake_at = 2 * last_dispatch - previous_dispatch - margin_ns
+            interval = last_dispatch - previous_dispatch
+            if before_previous and abs(interval - (previous_dispatch - before_previous)) < (
+                    interval >> 3):  # a steady period: sleep until just before the next
+                wake_at = last_dispatch + interval - margin_ns
                 if wake_at - now > 50_000 and not sleep((wake_at - now) * 1e-9):
                     return
             start = clock()
@@ -522,7 +526,8 @@ def _worker_main(platform, leg_indices, shm_name, wake_reader, policy):
                 backoff = min(2.0 * backoff, max_sleep)
             continue
         sequence = int(control[_SEQUENCE])
-        previous_dispatch, last_dispatch = last_dispatch, int(control[_DISPATCH_NS])
+        before_previous, previous_dispatch, last_dispatch = (
+            previous_dispatch, last_dispatch, int(control[_DISPATCH_NS]))
         if sequence < 0:  # a probe of the handshake alone
             seen = sequence
             control[_DONE] = sequence
@@ -563,6 +568,7 @@ class _Worker:
         self.poller = None
         self.wake_writer = None
         self.dispatched = 0
+        self.retry_at = 0.0
 
     def start(self):
         """Start (or restart) the process; it is usable once ``ready``."""
@@ -588,7 +594,15 @@ class _Worker:
 
     def alive(self):
         """False once the process has exited (non-blocking, via its sentinel)."""
-        return not self.poller.poll(0)
+        return self.process is not None and not self.poller.poll(0)
+
+    def wake(self):
+        """Write the wake pipe if the worker sleeps on it."""
+        if self.block.control[_SLEEPING]:
+            try:
+                os.write(self.wake_writer.fileno(), b'\0')
+            except OSError:
+                pass  # full of wake-ups already, or the worker has gone (the join sees it)
 
     def dispatch(self, sequence, state=None, joints=None, crank=None):
         """Publish the inputs, then the sequence number; wake the worker if it sleeps."""
@@ -600,13 +614,7 @@ class _Worker:
         block.control[_DISPATCH_NS] = time.monotonic_ns()
         block.control[_SEQUENCE] = sequence
         self.dispatched = sequence
-        if block.control[_SLEEPING]:
-            try:
-                os.write(self.wake_writer.fileno(), b'\0')
-            except BlockingIOError:
-                pass  # the pipe is full of wake-ups already
-            except OSError:
-                pass  # the worker has gone; the join finds out through its sentinel
+        self.wake()
 
     def stop(self, timeout=2.0):
         """Ask the process to stop, then terminate and kill it if it does not."""
@@ -680,6 +688,10 @@ class SharedMemoryPoolLegExecutor:
         Worker waiting policy [s] (see :func:`_worker_main`).
     ready_timeout : float
         Longest wait at start-up for the workers to build their models [s].
+    max_restarts : int
+        Restarts of dead workers over the pool's life; beyond that the parent
+        computes their legs (a worker that keeps dying must not cost a restart
+        every cycle).
 
     Notes
     -----
@@ -698,7 +710,7 @@ class SharedMemoryPoolLegExecutor:
 
     def __init__(self, platform, workers=None, start_method='forkserver', join_timeout=5e-4,
                  wake_margin=1e-4, spin_pure=2e-5, spin_window=3e-4, max_sleep=2e-2,
-                 ready_timeout=60.0, steal_unstarted=True):
+                 ready_timeout=60.0, steal_unstarted=True, max_restarts=20):
         leg_count = len(platform.legs)
         if workers is None:
             workers = max(1, min(leg_count - 1, (os.cpu_count() or 2) - 1))
@@ -717,6 +729,7 @@ class SharedMemoryPoolLegExecutor:
                                 for share in shares[1:]]
         self.join_timeout_ns = int(join_timeout * 1e9)
         self.steal_unstarted = steal_unstarted
+        self.max_restarts = max_restarts
         policy = {'wake_margin': wake_margin, 'spin_pure': spin_pure,
                   'spin_window': spin_window, 'max_sleep': max_sleep}
         context = multiprocessing.get_context(start_method)
@@ -738,10 +751,11 @@ class SharedMemoryPoolLegExecutor:
         self._velocities = np.empty((leg_count, 6))
         self._accelerations = np.empty((leg_count, 6))
         self._state = np.empty(_INPUT_FIXED)
-        self.counters = {'cycles': 0, 'worker_cycles': 0, 'restarts': 0, 'fallback_cycles': 0,
+        self.counters = {'cycles': 0, 'worker_cycles': 0, 'restarts': 0, 'fallbacks': 0,
                          'fallbacks_dead': 0, 'fallbacks_late': 0, 'fallbacks_not_started': 0,
                          'fallbacks_not_ready': 0, 'fallbacks_failed': 0}
         self.last_fallback = None
+        self.last_start_error = None
 
     def _wait_ready(self, timeout):
         deadline = time.monotonic() + timeout
@@ -757,7 +771,12 @@ class SharedMemoryPoolLegExecutor:
 
     def forward_kinematics(self, angles, initial_position, initial_rotation, tolerance=1e-10,
                            max_iterations=20):
-        """As :meth:`PlatformKinematics.forward_kinematics`, keeping the leg data for the pool."""
+        """As :meth:`PlatformKinematics.forward_kinematics`, keeping the leg data for the pool.
+
+        Also wakes sleeping workers, so that they spin by the time of the dispatch.
+        """
+        for worker in self.workers:
+            worker.wake()
         position, rotation, joints, crank, iterations = self._legs.solve(
             np.asarray(angles, dtype=float), initial_position, initial_rotation, tolerance,
             max_iterations)
@@ -786,6 +805,7 @@ class SharedMemoryPoolLegExecutor:
                 dispatched.append(worker)
             else:
                 self._fallback('not_ready', worker)
+                self._tend(worker)
         own = self.parent_model.evaluate(position, rotation, twist, acceleration,
                                          joints[self.parent_legs], crank[self.parent_legs])
         self._store(self.parent_model.leg_indices, own)
@@ -863,18 +883,36 @@ class SharedMemoryPoolLegExecutor:
         return True
 
     def _fallback(self, reason, worker):
-        self.counters['fallback_cycles'] += 1
+        self.counters['fallbacks'] += 1
         self.counters['fallbacks_' + reason] += 1
         self.last_fallback = {'reason': reason, 'legs': worker.leg_indices,
                               'cycle': self.counters['cycles']}
 
+    def _tend(self, worker):
+        """A worker that is not ready: restart it if it has died, else let it start."""
+        if worker.process is None:
+            if time.monotonic() >= worker.retry_at:
+                self._restart(worker)
+        elif not worker.alive():
+            self._restart(worker)
+
     def _restart(self, worker):
-        worker.process.join(1.0)
-        worker.process.close()
-        worker.wake_writer.close()
-        worker.process = None
-        worker.start()
+        """Replace a dead worker (about 1 ms through the forkserver), at most ``max_restarts``."""
+        if worker.process is not None:
+            worker.process.join(1.0)  # it has exited: the forkserver reaps it
+            worker.process.close()
+            worker.wake_writer.close()
+            worker.process = None
+        if self.counters['restarts'] >= self.max_restarts:
+            worker.retry_at = math.inf  # gave up: the parent computes these legs from now on
+            return
         self.counters['restarts'] += 1
+        try:
+            worker.start()
+        except Exception as error:  # e.g. the forkserver is gone; try again in a second
+            worker.process = None
+            worker.retry_at = time.monotonic() + 1.0
+            self.last_start_error = repr(error)
 
     def map(self, position, rotation, twist, acceleration):
         """The six :class:`LegStepResult` for one cycle (the generic executor interface)."""
@@ -898,13 +936,27 @@ class SharedMemoryPoolLegExecutor:
         return (time.perf_counter_ns() - start) * 1e-9
 
     def status(self):
-        """Diagnostics: counters, worker pids and readiness, last fallback."""
+        """Diagnostics for the node to publish.
+
+        Returns
+        -------
+        dict
+            ``cycles``; ``worker_cycles`` (worker shares accepted);
+            ``fallbacks`` (worker shares computed by the parent) and per reason
+            ``fallbacks_not_started`` (worker not running yet when the parent
+            finished its share), ``fallbacks_late`` (started, not done within
+            ``join_timeout``), ``fallbacks_dead``, ``fallbacks_not_ready``
+            (restarting), ``fallbacks_failed`` (the worker's legs raised);
+            ``restarts``; ``workers`` (legs, pid, ready); ``parent_legs``;
+            ``last_fallback`` (reason, legs, cycle) and ``last_start_error``.
+        """
         status = {'name': self.name, **self.counters,
                   'workers': [{'legs': list(w.leg_indices),
                                'pid': None if w.process is None else w.process.pid,
                                'ready': w.ready} for w in self.workers],
                   'parent_legs': [int(i) for i in self.parent_legs],
-                  'last_fallback': self.last_fallback}
+                  'last_fallback': self.last_fallback,
+                  'last_start_error': self.last_start_error}
         return status
 
     def close(self):

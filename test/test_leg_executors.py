@@ -2,6 +2,8 @@
 
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -119,7 +121,7 @@ def test_pool_with_two_workers_matches_serial(platform, serial):
             assert_same_result(pooled.actuator_torques(*state), serial.actuator_torques(*state))
         status = executor.status()
         # The parent waited for every worker: each cycle came from them.
-        assert status['worker_cycles'] == 2 * 20 and status['fallback_cycles'] == 0
+        assert status['worker_cycles'] == 2 * 20 and status['fallbacks'] == 0
     finally:
         executor.close()
 
@@ -243,3 +245,39 @@ def test_auto_picks_one_by_a_timed_trial_and_closes_the_rest(platform, serial):
             *state), serial.actuator_torques(*state))
     finally:
         executor.close()
+
+
+CHILD = '''
+import time
+from parallel_platform.leg_executors import SharedMemoryPoolLegExecutor
+from parallel_platform.model import load_default_platform
+if __name__ == '__main__':
+    pool = SharedMemoryPoolLegExecutor(load_default_platform(), workers=1)
+    print(pool.workers[0].process.pid, pool.workers[0].memory.name, flush=True)
+    time.sleep(600)
+'''
+
+
+def test_workers_and_shared_memory_go_when_the_parent_is_killed(tmp_path):
+    """A node that crashes (SIGKILL, no clean-up code runs) leaves nothing behind."""
+    script = tmp_path / 'child.py'
+    script.write_text(CHILD)
+    repository = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    environment = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        filter(None, [repository, os.environ.get('PYTHONPATH')])))
+    child = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                             env=environment)
+    try:
+        line = child.stdout.readline().split()
+        assert len(line) == 2, 'the child did not start its pool'
+        worker_pid, segment = int(line[0]), line[1]
+        assert process_exists(worker_pid) and os.path.exists('/dev/shm/' + segment)
+        child.kill()
+        child.wait(WAIT)
+        # The worker sees end of file on its wake pipe; the resource tracker unlinks.
+        assert wait_until(lambda: not process_exists(worker_pid))
+        assert wait_until(lambda: not os.path.exists('/dev/shm/' + segment))
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait(WAIT)

@@ -212,8 +212,9 @@ class AccelerationFeedbackNode(Node):
         if self.lockstep:
             values = [buffer.get(stamp) for buffer in parts]
         else:
-            values = [buffer.at_or_before(stamp) or (buffer.latest() or (None, None))[1]
-                      for buffer in parts]
+            values = [buffer.at_or_before(stamp) for buffer in parts]
+            values = [value if value is not None or buffer.latest() is None
+                      else buffer.latest()[1] for value, buffer in zip(values, parts)]
         return None if any(value is None for value in values) else values
 
     def _advance(self):

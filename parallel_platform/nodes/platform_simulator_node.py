@@ -1,5 +1,6 @@
 """The simulated platform as the graph's hardware: motor torques in, encoders and IMU out."""
 
+import collections
 import dataclasses
 import time
 
@@ -13,7 +14,6 @@ from std_msgs.msg import Bool
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import default_config_dir, load_platform
 from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.conversions import MessageRejected
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, guarded,
                                              OK, ParameterError, ParameterSpec, Rejections,
                                              run_node, WARN)
@@ -87,12 +87,10 @@ class PlatformSimulatorNode(Node):
         self.rejections = Rejections(self)
         self.statistics = LoopStatistics(self.period)
         self.brake_engaged = False
-        self.latest_torque_stamp = None
         self.applied_stamp = None
-        self.pending = None            # (stamp, torques, arrival wall time) not yet applied
-        self.wall_origin_ns = time.time_ns()
-        self.steady_origin = time.monotonic()
-        self.step_in_period = 0
+        self.pending = None            # (stamp, torques) received, not yet applied
+        self.sample_stamps = collections.deque(maxlen=8)
+        self.wall_origin_ns = 0
         self.period_index = 0
         self.slips = 0
         self.last_imu_time = -1.0
@@ -121,12 +119,10 @@ class PlatformSimulatorNode(Node):
     # -- inputs ------------------------------------------------------------------------------
 
     def _on_motor_torques(self, message):
+        # The motor driver is the one authority on the motors: its newest message is applied,
+        # whether it answers a sample (stamped like it) or comes from its own watchdog timer.
         torques = conversions.joint_vector(message, 'effort', self.names)
-        stamp = conversions.stamp_ns(message.header.stamp)
-        if self.latest_torque_stamp is not None and stamp < self.latest_torque_stamp:
-            raise MessageRejected(f'stamp {stamp} ns is older than the last applied one')
-        self.latest_torque_stamp = stamp
-        self.pending = (stamp, torques, time.monotonic())
+        self.pending = (conversions.stamp_ns(message.header.stamp), torques)
 
     def _on_brake(self, message):
         self.brake_engaged = bool(message.data)
@@ -135,7 +131,11 @@ class PlatformSimulatorNode(Node):
     # -- outputs -----------------------------------------------------------------------------
 
     def _stamp(self, sim_time):
-        """Stamp of a simulator instant: sim time in lockstep, wall time in real time."""
+        """Stamp of a sample: sim time in lockstep; in real time the wall time it was due.
+
+        Scheduled, not measured, so that the encoder and IMU samples of one period carry
+        stamps one period apart and the consumers can match them exactly.
+        """
         nanoseconds = int(round(sim_time * 1e9))
         return nanoseconds if self.lockstep else self.wall_origin_ns + nanoseconds
 
@@ -146,6 +146,7 @@ class PlatformSimulatorNode(Node):
             self.clock_publisher.publish(Clock(clock=conversions.time_msg(stamp)))
         velocities = (simulator.motor_velocities if simulator.compliant
                       else simulator.crank_velocities())
+        self.sample_stamps.append(stamp)
         self.joint_publisher.publish(conversions.joint_state_msg(
             stamp, self.names, simulator.encoder_angles(), velocities))
         if self.period_index % self.parameters['true_state_decimation'] == 0:
@@ -167,12 +168,15 @@ class PlatformSimulatorNode(Node):
         """Command the newest torque; record its latency (wall time) from the sample stamp."""
         if self.pending is None:
             return
-        stamp, torques, _ = self.pending
+        stamp, torques = self.pending
         self.pending = None
         self.simulator.command(torques)
-        self.applied_stamp = stamp
-        if not self.lockstep:
-            self.statistics.latency.add(time.time_ns() * 1e-9 - stamp * 1e-9)
+        if stamp in self.sample_stamps:
+            self.applied_stamp = stamp
+            if not self.lockstep:
+                self.statistics.latency.add((time.time_ns() - stamp) * 1e-9)
+        if self.lockstep:
+            self.applied_stamp = stamp
 
     def _publish_diagnostics(self, stamp):
         values = self.statistics.values()
@@ -241,8 +245,8 @@ class PlatformSimulatorNode(Node):
     def _spin_realtime(self, executor, stop):
         diagnostics_every = int(round(1.0 / self.period))
         origin = time.monotonic()
-        self.wall_origin_ns = time.time_ns() - int(round(self.simulator.time * 1e9))
         sim_start = self.simulator.time
+        self.wall_origin_ns = time.time_ns() - int(round(sim_start * 1e9))
         previous_stamp = None
         while not stop.is_set():
             period_start = time.monotonic()
@@ -266,6 +270,7 @@ class PlatformSimulatorNode(Node):
                     # Far behind the wall clock: restart the schedule rather than race.
                     self.slips += 1
                     origin += lag
+                    self.wall_origin_ns += int(lag * 1e9)
                 tic = time.monotonic()
                 self._apply_pending()
                 self.simulator.step()

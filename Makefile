@@ -1,7 +1,9 @@
 # Bootstrap, run and test. Nothing needs installing by hand: the first target
 # that needs Python creates .venv from requirements.lock.
 #
-#   make run [ARGS="..."]         run the experiments (python -m parallel_platform.experiments)
+#   make run [ARGS="..."]         the main job: the ROS 2 graph live, 10 s feedback on, 10 s off
+#                                 (platform_bringup), out/run.rrd and out/run_summary.json
+#   make figures [ARGS="..."]     the seed's Figures 6, 7 and 10 offline (parallel_platform.experiments)
 #   make test [PYTEST_ARGS="..."] run the test suite
 #   make bench                    run every bench/*.py script in turn
 #   make report [REPORT_ARGS=...] regenerate the README's figures (tools/readme_report.py)
@@ -23,9 +25,15 @@ TEST_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_STATIC_PEERS= \
 	ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) PYTHONHASHSEED=0 MPLBACKEND=Agg
 RUN_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=$(RUN_DISCOVERY_RANGE) ROS_DOMAIN_ID=$(ROS_DOMAIN_ID)
 
-.PHONY: run test bench report clean
+.PHONY: run figures test bench report clean
+
+RUN_ARGS = --mode realtime --profile seed_steps --duration 10 --feedback both \
+	--rrd out/run.rrd --summary-json out/run_summary.json --log-dir out/run_logs
 
 run: $(VENV)/.stamp
+	$(RUN_ENV) $(VPY) -m platform_graph.bringup $(RUN_ARGS) $(ARGS)
+
+figures: $(VENV)/.stamp
 	$(RUN_ENV) $(VPY) -m parallel_platform.experiments $(ARGS)
 
 test: $(VENV)/.stamp

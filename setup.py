@@ -22,6 +22,13 @@ _maintainer = _manifest.find('maintainer')
 CONSOLE_SCRIPTS = [
     'platform_experiments = parallel_platform.experiments:main',
     'hinf_design = hinf_accel.cli:main',
+    'platform_simulator_node = parallel_platform.nodes.platform_simulator_node:main',
+    'motor_driver_node = parallel_platform.nodes.motor_driver_node:main',
+    'dynamics_control_node = parallel_platform.nodes.dynamics_control_node:main',
+    'acceleration_feedback_node = hinf_accel.nodes.acceleration_feedback_node:main',
+    'driving_simulator_node = parallel_platform.nodes.driving_simulator_node:main',
+    'rerun_logger_node = parallel_platform.nodes.rerun_logger_node:main',
+    'platform_bringup = platform_graph.bringup:main',
 ]
 
 
@@ -37,6 +44,9 @@ data_files = [
     ('share/' + package_name, ['package.xml']),
     ('share/' + package_name + '/config', _files('config/*.yaml')),
 ]
+for folder in sorted(path for path in glob('config/*/', root_dir=HERE)):
+    data_files.append(('share/' + package_name + '/' + folder.rstrip('/'),
+                       _files(folder + '*')))
 if os.path.isdir(os.path.join(HERE, 'launch')):
     data_files.append(('share/' + package_name + '/launch', _files('launch/*')))
 

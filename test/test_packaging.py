@@ -78,6 +78,10 @@ def test_setup_py_matches_package_xml(setup_data):
     scripts = _console_scripts(setup_data)
     assert scripts.get('platform_experiments') == 'parallel_platform.experiments:main'
     assert scripts.get('hinf_design') == 'hinf_accel.cli:main'
+    nodes = {'platform_simulator_node', 'motor_driver_node', 'dynamics_control_node',
+             'acceleration_feedback_node', 'driving_simulator_node', 'rerun_logger_node',
+             'platform_bringup'}
+    assert nodes <= set(scripts), sorted(nodes - set(scripts))
 
 
 def _tree_snapshot(root):

@@ -373,6 +373,13 @@ def integrated_impulse_l1(b, a, period, steps):
     return float(np.sum(np.abs(position)))
 
 
+def _cross(first, second):
+    """Cross product of two 3-vectors (``numpy.cross`` costs ten times more at this size)."""
+    ax, ay, az = first
+    bx, by, bz = second
+    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+
+
 def euler_rates_to_angular_velocity(angles, rates, accelerations):
     """Angular velocity and acceleration (base-frame axes) of ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
 
@@ -400,8 +407,8 @@ def euler_rates_to_angular_velocity(angles, rates, accelerations):
     partial = yaw_rate * axis_z + pitch_rate * axis_y
     omega_dot = (accelerations[2] * axis_z + accelerations[1] * axis_y
                  + accelerations[0] * axis_x
-                 + pitch_rate * yaw_rate * np.cross(axis_z, axis_y)
-                 + roll_rate * np.cross(partial, axis_x))
+                 + pitch_rate * yaw_rate * _cross(axis_z, axis_y)
+                 + roll_rate * _cross(partial, axis_x))
     return omega, omega_dot
 
 

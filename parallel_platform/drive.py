@@ -522,6 +522,25 @@ class MotorDrive:
         """Why the drive is in its state (human-readable)."""
         return self._reason
 
+    def status(self, now):
+        """Everything an operator needs to know why the drive is where it is, as a dict.
+
+        Keys: ``state`` (str), ``fault`` (str or None), ``fault_time`` [s] or
+        None, ``reason``, ``brake`` (bool), ``command_age`` and
+        ``joint_state_age`` [s] (None before the first), then every counter.
+        Meant for one ``/diagnostics`` status (values as key-value strings).
+        """
+        now = _finite_time(now)
+
+        def age(stamp):
+            return None if stamp is None or now is None else now - stamp
+        result = {'state': self._state.value, 'fault': self._fault,
+                  'fault_time': self._fault_time, 'reason': self._reason,
+                  'brake': self._brake, 'command_age': age(self._command_time),
+                  'joint_state_age': age(self._joint_time)}
+        result.update(self.counters)
+        return result
+
     # -- inputs ------------------------------------------------------------------------------
 
     def command(self, torques, now):

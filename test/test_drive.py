@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import yaml
 
@@ -401,3 +402,47 @@ def test_a_frozen_encoder_during_a_stop_brakes_on_the_tracking_limit(platform, l
     assert output.state is DriveState.FAULT and output.fault == 'stop_tracking'
     assert 'from the stop reference' in output.reason
     assert drive.counters['tracking_faults'] == 1
+
+
+def test_moving_outward_in_the_soft_zone_stops_inward_does_not(platform, limits):
+    # The workspace corner with the largest crank angle (71.7 deg), and a soft zone
+    # widened to start at 68 deg so that the corner lies inside it.
+    limits = dataclasses.replace(limits, soft_zone=np.radians(10.0))
+    soft_upper = limits.soft_limits[1]
+    position = platform.home_position - 0.15
+    rotation = pin.rpy.rpyToMatrix(*np.radians([15.0, 15.0, -15.0]))
+    angles = PlatformKinematics(platform).crank_angles(position, rotation)
+    assert np.max(np.abs(angles)) > soft_upper
+    index = int(np.argmax(np.abs(angles)))
+    outward = np.zeros(6)
+    outward[index] = np.sign(angles[index]) * 0.5
+    for direction, expected in ((-outward, DriveState.ENABLED), (outward, DriveState.STOPPING)):
+        drive, holding, now = _ready_drive(platform, limits, angles)
+        t = now + PERIOD
+        drive.joint_state(angles, direction, t)
+        drive.command(holding, t)
+        output = drive.update(t)
+        assert output.state is expected
+    assert output.fault == 'soft_limit' and 'soft limit' in output.reason
+    assert drive.counters['soft_limit_hits'] == 1
+
+
+def test_an_overspeed_the_kinematics_explain_gets_a_controlled_stop(platform, limits,
+                                                                    home_angles):
+    drive, holding, now = _ready_drive(platform, limits, home_angles)
+    t = now + PERIOD
+    drive.joint_state(home_angles, np.full(6, 1.2 * limits.velocity_limit), t)
+    drive.command(holding, t)
+    output = drive.update(t)
+    assert output.state is DriveState.STOPPING and output.fault == 'velocity_limit'
+    assert np.max(np.abs(output.torques - holding)) <= limits.torque_rate_limit * PERIOD
+
+
+def test_status_for_diagnostics(platform, limits, home_angles):
+    drive, holding, now = _ready_drive(platform, limits, home_angles)
+    status = drive.status(now + 0.002)
+    assert status['state'] == 'enabled' and status['fault'] is None
+    assert status['command_age'] == pytest.approx(0.002)
+    assert status['joint_state_age'] == pytest.approx(0.002)
+    assert status['enables'] == 1 and 'watchdog_trips' in status
+    assert MotorDrive(platform, limits, PERIOD).status(0.0)['command_age'] is None

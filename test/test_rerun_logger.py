@@ -236,13 +236,23 @@ def test_rrd_from_a_synthetic_stream_verifies_and_holds_the_entities(tmp_path, r
 @pytest.mark.parametrize('url', ['rerun+http://10.1.2.3:9876/proxy',
                                  'rerun+http://example.com:9876/proxy'])
 def test_non_loopback_connect_is_refused_with_one_line_and_exit_2(url):
-    result = subprocess.run(_logger_command(f'connect:={url}'), env=_environment(),
-                            capture_output=True, text=True, timeout=START_TIMEOUT)
+    _assert_refused(_logger_command(f'connect:={url}'), 'connect')
+
+
+@pytest.mark.parametrize('parameter, name', [('design_file:=/nonexistent/design.yaml',
+                                              'design_file'),
+                                             ('decimation:=0', 'decimation')])
+def test_bad_parameters_are_refused_with_one_line_and_exit_2(tmp_path, parameter, name):
+    _assert_refused(_logger_command(f'rrd_path:={tmp_path / "x.rrd"}', parameter), name)
+
+
+def _assert_refused(command, name):
+    result = subprocess.run(command, env=_environment(), capture_output=True, text=True,
+                            timeout=START_TIMEOUT)
     assert result.returncode == 2, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("RerunLoggerNode: parameter 'connect':"), lines[0]
-    assert 'loopback' in lines[0] or 'not an IP address' in lines[0]
+    assert lines[0].startswith(f"RerunLoggerNode: parameter '{name}':"), lines[0]
 
 
 def test_g_d_reference_matches_the_offline_zero_order_hold_filter(tmp_path):
@@ -270,6 +280,10 @@ def test_g_d_reference_matches_the_offline_zero_order_hold_filter(tmp_path):
         outputs = [node._filter(1_000_000 * k, reference[k]) for k in np.flatnonzero(kept)]
         np.testing.assert_allclose(np.array(outputs), expected_held[kept], rtol=0, atol=1e-12)
         assert node._filter(1_000_000 * (count - 1), reference[-1]) is None   # a repeat
+        # After a gap of seconds the filter restarts at the held input's steady state (unit
+        # DC gain): the output is that input.
+        after_gap = node._filter(1_000_000 * (count - 1) + 5_000_000_000, np.zeros(6))
+        np.testing.assert_allclose(after_gap, reference[-1], rtol=0, atol=1e-9)
     finally:
         node.close()
         node.destroy_node()

@@ -48,7 +48,8 @@ PARAMETERS = (
     ParameterSpec('rrd_path', '', '.rrd file to write (parent directories are created); '
                   'empty: none'),
     ParameterSpec('spawn', False, 'start a Rerun viewer bound to 127.0.0.1:viewer_port (or '
-                  'reuse one already listening there) and stream to it'),
+                  'reuse one already listening there) and stream to it; the viewer stays '
+                  'open after the node stops'),
     ParameterSpec('connect', '', 'gRPC URL of a running viewer, loopback addresses only, '
                   'e.g. rerun+http://127.0.0.1:9876/proxy; empty: none'),
     ParameterSpec('viewer_port', 9876, 'TCP port of the spawned viewer on 127.0.0.1',
@@ -246,7 +247,10 @@ class RerunLoggerNode(Node):
             return [two_dof.DESIRED_BANDWIDTH] * 6
         if not path.exists():
             raise ParameterError(f"parameter 'design_file': {path} does not exist")
-        design = load_design(path)
+        try:
+            design = load_design(path)
+        except ValueError as error:
+            raise ParameterError(f"parameter 'design_file': {path}: {error}") from error
         return [float(chain[-1].raw.get('desired_bandwidth', two_dof.DESIRED_BANDWIDTH))
                 if chain else two_dof.DESIRED_BANDWIDTH for chain in design.axes]
 
@@ -397,7 +401,8 @@ class RerunLoggerNode(Node):
             held = self._gd_input
             if steps > MAX_FILTER_GAP:
                 # Steady state of the held input: x = (I - A)^-1 B u.
-                self._gd_state = np.linalg.solve(np.eye(2)[None] - a, b * held[:, None])
+                self._gd_state = np.linalg.solve(np.eye(2)[None] - a,
+                                                 (b * held[:, None])[:, :, None])[:, :, 0]
             else:
                 for _ in range(steps - 1):          # missing samples: input held (ZOH)
                     self._gd_state = np.einsum('aij,aj->ai', a, self._gd_state) + b * held[

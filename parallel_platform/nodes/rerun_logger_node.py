@@ -193,6 +193,8 @@ class RerunLoggerNode(Node):
 
         # Buffers: entity path -> ([stamp_ns], [row]); the newest scene inputs.
         self.buffers = {}
+        self._accel_paths = {leaf: [f'plots/accel/{axis}/{leaf}' for axis in AXES]
+                             for leaf, _ in ACCEL_SERIES}
         self.counts = {}
         self.latest_angles = None
         self.scene = None
@@ -387,9 +389,10 @@ class RerunLoggerNode(Node):
         value = conversions.accel_vector(message)
         desired = self._filter(stamp, value)
         if desired is not None and keep:
-            for axis, name in enumerate(AXES):
-                self._append(f'plots/accel/{name}/reference', stamp, value[axis])
-                self._append(f'plots/accel/{name}/desired', stamp, desired[axis])
+            for axis, (reference, filtered) in enumerate(zip(self._accel_paths['reference'],
+                                                             self._accel_paths['desired'])):
+                self._append(reference, stamp, value[axis])
+                self._append(filtered, stamp, desired[axis])
 
     def _filter(self, stamp, value):
         """One ``G_D`` step per reference period up to ``stamp``; None for a repeated stamp."""
@@ -414,12 +417,14 @@ class RerunLoggerNode(Node):
         return output
 
     def _accel_handler(self, topic, leaf):
+        paths = self._accel_paths[leaf]
+
         def handler(message, keep):
-            value = conversions.accel_vector(message)
             if keep:
+                value = conversions.accel_vector(message)
                 stamp = conversions.stamp_ns(message.header.stamp)
-                for axis, name in enumerate(AXES):
-                    self._append(f'plots/accel/{name}/{leaf}', stamp, value[axis])
+                for axis, path in enumerate(paths):
+                    self._append(path, stamp, value[axis])
         return handler
 
     def _on_imu(self, message, keep):

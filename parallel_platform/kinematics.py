@@ -15,6 +15,7 @@ from scipy.linalg import lapack
 
 IDENTITY_6 = np.eye(6)
 TWO_PI = 2.0 * math.pi
+_ONE = np.ones(1)
 
 
 class KinematicsError(RuntimeError):
@@ -148,6 +149,14 @@ class PlatformKinematics:
         self._branches = np.array([leg.branch for leg in self.legs])
         self._attitudes = np.array([leg.attitude for leg in self.legs])
         self._endplate_joint_skews = np.array([skew(joint) for joint in self.endplate_joints])
+        joint_map = np.zeros((len(self.legs), 3, 13))
+        for leg, (attitude_t, joint, pivot) in enumerate(zip(
+                self._attitudes_transposed, self.endplate_joints, self.pivots)):
+            # w[a] = sum_bc At[a, b] R[b, c] r[c] + sum_b At[a, b] p[b] - (At pivot)[a]
+            joint_map[leg, :, :9] = np.einsum('ab,c->abc', attitude_t, joint).reshape(3, 9)
+            joint_map[leg, :, 9:12] = attitude_t
+            joint_map[leg, :, 12] = -attitude_t @ pivot
+        self._joint_map = joint_map.reshape(-1, 13)
         self._half_over_crank = np.full(3, 0.5 / platform.crank_length)
         self._crank_constant = (platform.crank_length ** 2 - platform.rod_length ** 2) * (
             0.5 / platform.crank_length)
@@ -182,9 +191,13 @@ class PlatformKinematics:
         return np.array([leg.crank_angle(joint) for leg, joint in zip(self.legs, joints)])
 
     def leg_joints(self, position, rotation):
-        """Spherical-joint centres in each leg's actuator frame, shape (6, 3) [m]."""
-        offsets = position + self.endplate_joints @ rotation.T - self.pivots
-        return (self._attitudes_transposed @ offsets[:, :, None])[:, :, 0]
+        """Spherical-joint centres in each leg's actuator frame, shape (6, 3) [m].
+
+        ``A_i^T (p + R r_i - pivot_i)``, affine in ``(R, p)``: one (18, 13)
+        matrix product on ``[R (row major), p, 1]``.
+        """
+        return (self._joint_map @ np.concatenate((rotation.reshape(-1), position, _ONE))
+                ).reshape(-1, 3)
 
     def crank_angles_of_joints(self, joints):
         """Assembly-branch crank angles for actuator-frame joint centres, vectorised [rad].
@@ -204,7 +217,8 @@ class PlatformKinematics:
         if not np.maximum.reduce(np.abs(ratio)) < 1.0:
             raise KinematicsError('pose unreachable: rod cannot span the gap to the crank')
         angles = np.arctan2(w2, w1) + self._branches * np.arccos(ratio)
-        angles -= TWO_PI * np.rint(angles * (1.0 / TWO_PI))
+        if not np.maximum.reduce(np.abs(angles)) <= math.pi:
+            angles -= TWO_PI * np.rint(angles * (1.0 / TWO_PI))  # into [-pi, pi]
         return angles
 
     def forward_kinematics_with_legs(self, angles, initial_position, initial_rotation,
@@ -235,12 +249,13 @@ class PlatformKinematics:
         """
         position, rotation = initial_position, initial_rotation
         for iteration in range(max_iterations + 1):
-            offsets = position + self.endplate_joints @ rotation.T - self.pivots
-            joints = (self._attitudes_transposed @ offsets[:, :, None])[:, :, 0]
+            joints = self.leg_joints(position, rotation)
             current = self.crank_angles_of_joints(joints)
             residual = angles - current
-            residual -= TWO_PI * np.rint(residual * (1.0 / TWO_PI))
             largest = np.maximum.reduce(np.abs(residual))
+            if not largest <= math.pi:  # wrapped across +-pi: the shorter way round
+                residual -= TWO_PI * np.rint(residual * (1.0 / TWO_PI))
+                largest = np.maximum.reduce(np.abs(residual))
             if largest <= tolerance:
                 return position, rotation, joints, current, iteration
             if iteration == max_iterations:

@@ -18,6 +18,7 @@ from parallel_platform.leg_chain import LegStepResult, UNIVERSAL_JOINT_LIMIT
 
 LEG_NQ = 7
 LEG_NV = 6
+_SINE_OF_UNIVERSAL_LIMIT = math.sin(UNIVERSAL_JOINT_LIMIT)
 
 
 try:  # numpy's batched LAPACK inverse without np.linalg.inv's Python-level checks
@@ -29,9 +30,11 @@ except (ImportError, AttributeError):  # pragma: no cover
     _batched_inverse = np.linalg.inv
 
 
-def _skew(vector):
-    x, y, z = vector
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+# _NEGATIVE_SKEW @ p is skew(-p), the matrix of -p x (.).
+_NEGATIVE_SKEW = np.zeros((3, 3, 3))
+for _row, _column, _axis, _sign in ((0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 0, 2, -1.0),
+                                    (1, 2, 0, 1.0), (2, 0, 1, 1.0), (2, 1, 0, -1.0)):
+    _NEGATIVE_SKEW[_row, _column, _axis] = _sign
 
 
 class StackedLegResults:
@@ -89,7 +92,7 @@ def combine_stacked(inverse_jacobians, joint_torques, joint_accelerations, rotor
     generalized_force = joint_torques.reshape(-1) @ inverse_jacobians.reshape(-1, 6)
     torques = solve(actuator_jacobian.T, generalized_force)
     torques += rotor_inertia * actuator_accelerations
-    if not np.isfinite(torques).all():  # a singular leg Jacobian made the G_i non-finite
+    if not np.maximum.reduce(np.abs(torques)) < math.inf:  # non-finite: a singular G_i
         raise KinematicsError('singular configuration: Jacobian not invertible')
     return torques, actuator_jacobian, actuator_accelerations
 
@@ -180,14 +183,15 @@ class FusedLegModel:
         rod[:, 1] -= self.crank_length * sines
         unit = rod * (1.0 / self.rod_length)
         axial = unit[:, 2]  # sin of the second universal angle (first axis = actuator axis)
-        second = np.arcsin(np.minimum(np.maximum(axial, -1.0), 1.0))
-        if not np.maximum.reduce(np.abs(second)) <= UNIVERSAL_JOINT_LIMIT:
-            leg = self.leg_indices[int(np.argmax(np.abs(second)))]
+        if not np.maximum.reduce(np.abs(axial)) <= _SINE_OF_UNIVERSAL_LIMIT:
+            leg = self.leg_indices[int(np.argmax(np.abs(axial)))]
             raise KinematicsError(f'leg {leg}: universal joint near its singularity')
+        second = np.arcsin(axial)
         # First universal angle: heading of the rod about the actuator axis, from the
         # crank and the universal frame's zero heading.
         first = np.arctan2(rod[:, 1], rod[:, 0]) - crank_angles - self._tip_heading
-        first -= TWO_PI * np.rint(first * (1.0 / TWO_PI))
+        if not np.maximum.reduce(np.abs(first)) <= math.pi:
+            first -= TWO_PI * np.rint(first * (1.0 / TWO_PI))
         # Rod frame (universal_2) in the actuator frame, as rows: x = (u - sin b z) / cos b,
         # y = (z x u) / cos b, z = rod direction, with u the actuator axis.
         cos_second = np.cos(second)
@@ -218,7 +222,7 @@ class FusedLegModel:
         world = pin.computeJointJacobians(self.model, self.data, q.reshape(-1))
         # Spatial velocity at the world origin to [velocity of the endplate origin, w].
         shift = self._shift
-        shift[:3, 3:] = _skew(-position)
+        shift[:3, 3:] = _NEGATIVE_SKEW @ position
         return _batched_inverse(shift @ world.reshape(6, self.count, LEG_NV).transpose(1, 0, 2))
 
     def dynamics(self, q, inverse_jacobians, twist, acceleration):
@@ -272,21 +276,20 @@ _QUATERNION_TERMS = np.zeros((9, 4))
 _QUATERNION_TERMS[[7, 2, 3], [0, 1, 2]] = 1.0
 _QUATERNION_TERMS[[5, 6, 1], [0, 1, 2]] = -1.0
 _QUATERNION_TERMS[[0, 4, 8], 3] = 1.0
+_QUATERNION_OFFSET = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def _quaternions_into(rotations, out):
     """Unit quaternions (x, y, z, w) of stacked rotations into ``out`` (k, 4).
 
-    Eigen's (and so Pinocchio's) formula for a positive trace; rotations of
-    120 deg or more (never reached by a spherical joint in the workspace)
-    go through :class:`pinocchio.Quaternion` one by one.
+    Eigen's (and so Pinocchio's) formula for a positive trace, ``t = trace + 1``:
+    ``(R21 - R12, R02 - R20, R10 - R01, t) / (2 sqrt(t))``; rotations of 120 deg
+    or more (never reached by a spherical joint in the workspace) go through
+    :class:`pinocchio.Quaternion` one by one.
     """
-    terms = rotations.reshape(-1, 9) @ _QUATERNION_TERMS
-    trace = terms[:, 3]
-    if np.minimum.reduce(trace) > 0.0:
-        root = np.sqrt(trace + 1.0)
-        out[:, 3] = 0.5 * root
-        out[:, :3] = terms[:, :3] * (0.5 / root)[:, None]
+    terms = rotations.reshape(-1, 9) @ _QUATERNION_TERMS + _QUATERNION_OFFSET
+    if np.minimum.reduce(terms[:, 3]) > 1.0:
+        out[...] = terms * (0.5 / np.sqrt(terms[:, 3]))[:, None]
         return
     for row, rotation in zip(out, rotations):
         row[:] = pin.Quaternion(rotation).coeffs()
@@ -345,7 +348,6 @@ class FusedLegExecutor:
         self.model = FusedLegModel(platform, self.kinematics, self.leg_chains,
                                    range(len(platform.legs)))
         self.rotor_inertia = platform.actuator.rotor_inertia
-        self._legs = _LegForwardKinematics(self.kinematics)
         self._jacobian_pose = None
         self._jacobians = None
         self.cycles = 0
@@ -358,11 +360,13 @@ class FusedLegExecutor:
         converged pose, which the following :meth:`inverse_dynamics` at that
         pose reuses (equal to the closed-form S to rounding).
         """
-        position, rotation, joints, crank, iterations = self._legs.solve(
-            np.asarray(angles, dtype=float), initial_position, initial_rotation, tolerance,
-            max_iterations)
-        q = self.model.configuration(position, rotation, joints, crank)
-        self._jacobians = self.model.inverse_jacobians(position, q)
+        position, rotation, joints, crank, iterations = (
+            self.kinematics.forward_kinematics_with_legs(
+                np.asarray(angles, dtype=float), initial_position, initial_rotation,
+                tolerance, max_iterations))
+        model = self.model
+        self._jacobians = model.inverse_jacobians(
+            position, model.configuration(position, rotation, joints, crank))
         self._jacobian_pose = (position, rotation)
         return position, rotation, self._jacobians[:, 0, :].copy(), iterations
 
@@ -380,13 +384,13 @@ class FusedLegExecutor:
         pose = self._jacobian_pose
         if pose is not None and pose[0] is position and pose[1] is rotation:
             self._jacobian_pose = None
-            self._legs.pose = None
             q = model._configuration
             inverse_jacobians = self._jacobians
         else:
             self._jacobian_pose = None  # the configuration buffer is about to change
-            joints, crank = self._legs.legs_at(position, rotation)
-            q = model.configuration(position, rotation, joints, crank)
+            joints = self.kinematics.leg_joints(position, rotation)
+            q = model.configuration(position, rotation, joints,
+                                    self.kinematics.crank_angles_of_joints(joints))
             inverse_jacobians = model.inverse_jacobians(position, q)
         torques, velocities, accelerations = model.dynamics(q, inverse_jacobians, twist,
                                                             acceleration)
@@ -1024,5 +1028,46 @@ def select_fastest_executor(platform, candidates=('serial', 'fused', 'pool'), cy
     return executors[chosen], report
 
 
+def build_dynamic_controller(platform, config, executor='auto', **pool_options):
+    """The resolved acceleration controller of ``config`` on the leg executor ``executor``.
+
+    What :func:`parallel_platform.closed_loop.build_controller` builds for
+    ``kind='dynamic'``, with the legs run by the executor of that name (see
+    :data:`parallel_platform.dynamics.LEG_EXECUTORS`) or an executor object.
+
+    Parameters
+    ----------
+    platform : parallel_platform.model.PlatformModel
+    config : parallel_platform.closed_loop.DynamicControlConfig
+    executor : str or object
+        ``'auto'`` (default: the fastest of serial, fused and pool by a short
+        timed trial), ``'serial'``, ``'fused'``, ``'pool'``, ``'pickle_pool'``.
+    **pool_options
+        For the pool (``workers``, ``join_timeout``, ...).
+
+    Returns
+    -------
+    parallel_platform.control.ResolvedAccelerationController
+        ``controller.inverse_dynamics.executor`` has ``name``, ``status()``
+        and ``close()``, and after ``'auto'`` ``selection`` (the trial report).
+        Close it (``controller.inverse_dynamics.close()``) on shutdown.
+    """
+    from parallel_platform.control import ResolvedAccelerationController
+    from parallel_platform.dynamics import make_leg_executor, VirtualCutInverseDynamics
+    if isinstance(executor, str):
+        executor = (make_leg_executor(executor, platform, **pool_options)
+                    if executor in ('pool', 'auto') else make_leg_executor(executor, platform))
+    try:
+        return ResolvedAccelerationController(
+            platform, config.gains, config.period,
+            inverse_dynamics=VirtualCutInverseDynamics(platform, executor),
+            evaluate_dynamics_at=config.evaluate_dynamics_at,
+            velocity_cutoff_frequency=config.velocity_cutoff_frequency)
+    except BaseException:
+        executor.close()
+        raise
+
+
 __all__ = ['FusedLegExecutor', 'FusedLegModel', 'SharedMemoryPoolLegExecutor',
-           'StackedLegResults', 'combine_stacked', 'select_fastest_executor']
+           'StackedLegResults', 'build_dynamic_controller', 'combine_stacked',
+           'select_fastest_executor']

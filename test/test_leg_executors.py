@@ -10,13 +10,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from parallel_platform.closed_loop import (load_default_dynamic_control_config,
+from parallel_platform.closed_loop import (build_controller,
+                                           load_default_dynamic_control_config,
                                            sine_trajectory)
-from parallel_platform.control import ResolvedAccelerationController
+from parallel_platform.control import DesiredState, ResolvedAccelerationController
 from parallel_platform.dynamics import (LEG_EXECUTORS, make_leg_executor, SerialLegExecutor,
                                         VirtualCutInverseDynamics)
 from parallel_platform.kinematics import KinematicsError
-from parallel_platform.leg_executors import FusedLegExecutor, SharedMemoryPoolLegExecutor
+from parallel_platform.leg_executors import (build_dynamic_controller, FusedLegExecutor,
+                                             SharedMemoryPoolLegExecutor)
 from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import PlatformSimulator
 
@@ -281,3 +283,24 @@ def test_workers_and_shared_memory_go_when_the_parent_is_killed(tmp_path):
         if child.poll() is None:
             child.kill()
             child.wait(WAIT)
+
+
+def test_build_dynamic_controller_is_build_controller_on_another_executor(platform):
+    config = load_default_dynamic_control_config()
+    reference_controller = build_controller(platform, config)
+    controller = build_dynamic_controller(platform, config, executor='fused')
+    try:
+        assert controller.inverse_dynamics.executor.name == 'fused'
+        assert controller.period == reference_controller.period
+        assert controller.evaluate_dynamics_at == reference_controller.evaluate_dynamics_at
+        rng = np.random.default_rng(17)
+        position, rotation, _, _ = random_state(platform, rng)
+        angles = controller.kinematics.crank_angles(position, rotation)
+        for each in (controller, reference_controller):
+            each.reset(angles, position, rotation)
+        desired = DesiredState(position + 0.01, rotation)
+        expected = reference_controller.update(angles, desired)
+        actual = controller.update(angles, desired)
+        assert relative_difference(actual.actuator_torques, expected.actuator_torques) < RELATIVE
+    finally:
+        controller.inverse_dynamics.close()

@@ -357,9 +357,8 @@ class MotorDrive:
     limits : DriveLimits, optional
         ``config/drive.yaml`` when omitted.
     period : float
-        Control period [s]; the torque-rate limit allows ``torque_rate_limit *
-        period`` per :meth:`update`, and the stop reference advances by one
-        period per call.
+        Control period [s]: the rate :meth:`update` is meant to be called at;
+        no call changes a torque by more than ``torque_rate_limit * period``.
 
     Notes
     -----
@@ -470,6 +469,7 @@ class MotorDrive:
         self._rest_since = None
         self._enabled_at = None
         self._stop = None
+        self._output_time = None
 
     # -- properties --------------------------------------------------------------------------
 
@@ -739,6 +739,14 @@ class MotorDrive:
     def update(self, now):
         """One control period: supervise, then give the motor torques and brake.
 
+        Call it once per control period in every state (a timer, not only on
+        commands): the watchdogs, the stop servo and the brake hand-over run
+        here. The torque-rate limit acts over the caller's time since the
+        previous call, at most one period's worth per call (so a burst of
+        calls never adds up to a jump, and a late call never allows one); the
+        stop reference advances by the elapsed time, at most ten periods per
+        call.
+
         Parameters
         ----------
         now : float
@@ -757,20 +765,22 @@ class MotorDrive:
             self._update_stopping(now)
         else:
             self._target = self._braked_target(now)
-        self._torques = self._limit(self._target)
+        elapsed = self.period if self._output_time is None else now - self._output_time
+        self._output_time = now
+        self._torques = self._limit(self._target, min(max(elapsed, 0.0), self.period))
         if (self._state is DriveState.STOPPING and self._stop['engaging']
                 and not np.any(self._torques)):
             self._finish_stop()
         return DriveOutput(self._torques.copy(), self._brake, self._state, self._fault,
                            self._reason, self._fault_time)
 
-    def _limit(self, target):
-        """Torque clip, then the rate limit from the previous output."""
+    def _limit(self, target, elapsed):
+        """Torque clip, then the rate limit over ``elapsed`` [s] from the previous output."""
         limits = self.limits
         clipped = np.clip(target, -limits.torque_limit, limits.torque_limit)
         if np.any(clipped != target):
             self.counters['torque_limit_clips'] += 1
-        step = limits.torque_rate_limit * self.period
+        step = limits.torque_rate_limit * elapsed
         change = np.clip(clipped - self._torques, -step, step)
         if np.any(change != clipped - self._torques):
             self.counters['torque_rate_clips'] += 1
@@ -843,7 +853,8 @@ class MotorDrive:
                 'angles': self._angles.copy(),
                 'velocities': np.clip(self._velocities, -self.limits.velocity_limit,
                                       self.limits.velocity_limit),
-                'acceleration': np.zeros(NUMBER_OF_ACTUATORS), 'phase_end': None}
+                'acceleration': np.zeros(NUMBER_OF_ACTUATORS), 'phase_end': None,
+                'time': now}
         else:
             self._stop['lower'] = self._stop['lower'] and lower
         self._state = DriveState.STOPPING
@@ -906,8 +917,12 @@ class MotorDrive:
             self._reason += '; at rest, engaging the brake'
 
     def _advance_reference(self, now, stop):
-        """One period of the stop reference (deceleration, then a straight line to park)."""
-        limits, dt = self.limits, self.period
+        """The stop reference from its last instant to ``now`` (at most 10 periods at once)."""
+        limits = self.limits
+        dt = min(now - stop['time'], 10.0 * self.period)
+        if dt <= 0.0:
+            return
+        stop['time'] = now
         velocity = stop['velocities']
         if stop['lower']:
             error = limits.park_angles - stop['angles']

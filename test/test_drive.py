@@ -446,3 +446,18 @@ def test_status_for_diagnostics(platform, limits, home_angles):
     assert status['joint_state_age'] == pytest.approx(0.002)
     assert status['enables'] == 1 and 'watchdog_trips' in status
     assert MotorDrive(platform, limits, PERIOD).status(0.0)['command_age'] is None
+
+
+def test_the_rate_limit_acts_over_the_callers_time(platform, limits, home_angles):
+    limits = dataclasses.replace(limits, torque_rate_limit=1e5)  # 100 N m per period
+    drive, holding, now = _ready_drive(platform, limits, home_angles)
+    step_limit = limits.torque_rate_limit * PERIOD
+    command = holding + 3.0 * step_limit
+    drive.command(command, now)
+    before = drive.update(now).torques
+    again = drive.update(now).torques  # a second call at the same instant changes nothing
+    assert np.array_equal(before, again)
+    half = drive.update(now + 0.5 * PERIOD).torques
+    assert np.max(np.abs(half - again)) == pytest.approx(0.5 * step_limit)
+    late = drive.update(now + 10.0 * PERIOD).torques  # late: still one period's worth at most
+    assert np.max(np.abs(late - half)) == pytest.approx(step_limit)

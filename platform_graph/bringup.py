@@ -56,6 +56,9 @@ def parser():
     result.add_argument('--rrd', default='', help='write the Rerun recording to this file')
     result.add_argument('--spawn', action='store_true', help='open a live Rerun viewer')
     result.add_argument('--summary-json', default='', help='write the summary here')
+    result.add_argument('--record-npz', default='',
+                        help='write the recorded reference (per command stamp) and measured '
+                        'acceleration (per IMU stamp) here')
     result.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})')
     result.add_argument('--log-dir', default='', help='write each node\'s output here')
@@ -101,6 +104,9 @@ def node_arguments(name, arguments):
             overrides['rrd_path'] = str(Path(arguments.rrd).resolve())
         overrides['spawn'] = bool(arguments.spawn)
     result = ['--ros-args', '--params-file', str(default_config_dir() / 'nodes.yaml')]
+    own_file = default_config_dir() / f'{name}_node.yaml'
+    if own_file.is_file():
+        result += ['--params-file', str(own_file)]
     for key, value in overrides.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)
         result += ['-p', f'{key}:={text}']
@@ -124,8 +130,12 @@ class Graph:
         else:
             output = subprocess.DEVNULL
         self.logs[name] = output
+        environment = dict(self.environment)
+        if name == 'rerun_logger':
+            # Rerun's usage analytics would be the one address off loopback: off on "CI".
+            environment['CI'] = '1'
         self.processes[name] = subprocess.Popen(
-            [sys.executable, '-m', module, *arguments], env=self.environment,
+            [sys.executable, '-m', module, *arguments], env=environment,
             stdout=output, stderr=subprocess.STDOUT if self.log_dir else None,
             start_new_session=True)
 
@@ -255,6 +265,8 @@ def run(arguments):
         time.sleep(0.3)       # the last samples in flight
         reference, measured = monitor.snapshot()
         errors = summary.rms_errors(reference, measured, period, bandwidth, windows)
+        if arguments.record_npz:
+            summary.save_record(arguments.record_npz, reference, measured, windows)
         simulator = monitor.diagnostic('platform_simulator: loop')
         controller = monitor.diagnostic('dynamics_control: loop')
         result = {
@@ -285,7 +297,7 @@ def run(arguments):
         rclpy.try_shutdown(context=context)
         bad = {name: code for name, code in codes.items() if code not in (0, None)}
         if bad:
-            print(f'platform_bringup: nodes exited with {bad}', file=sys.stderr)
+            raise RuntimeError(f'nodes exited with {bad}')
 
 
 def _enable(monitor, graph):

@@ -21,7 +21,7 @@ class GraphMonitor(Node):
         self.reference = {}
         self.measured = {}
         self.diagnostics = {}
-        qos = interface.CONTROL_QOS
+        qos = interface.RECORD_QOS
         self.create_subscription(AccelStamped, interface.FEEDBACK_REFERENCE,
                                  self._store(self.reference), qos)
         self.create_subscription(AccelStamped, interface.MEASURED_ACCEL,

@@ -1,6 +1,8 @@
 """What a graph run measured: RMS acceleration error against G_D per phase, timing, CPU."""
 
 from dataclasses import dataclass
+import os
+from pathlib import Path
 
 import control
 import numpy as np
@@ -77,9 +79,23 @@ def rms_errors(reference, measured, period, bandwidth, windows, axis=HEAVE):
     return result
 
 
+def save_record(path, reference, measured, windows):
+    """Write the recorded streams as ``.npz``: stamps [ns] and (n, 6) values, and the windows."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    reference_stamps = np.array(sorted(reference), dtype=np.int64)
+    measured_stamps = np.array(sorted(measured), dtype=np.int64)
+    np.savez(path, reference_stamps=reference_stamps,
+             reference=np.array([reference[stamp] for stamp in reference_stamps]).reshape(-1, 6),
+             measured_stamps=measured_stamps,
+             measured=np.array([measured[stamp] for stamp in measured_stamps]).reshape(-1, 6),
+             window_names=np.array([window.name for window in windows]),
+             windows=np.array([[window.start, window.stop] for window in windows],
+                              dtype=np.int64).reshape(-1, 2))
+
+
 def cpu_seconds(pid):
     """User plus system CPU time of a process so far [s] (Linux ``/proc``)."""
-    import os
     with open(f'/proc/{pid}/stat', encoding='ascii') as stream:
         fields = stream.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')

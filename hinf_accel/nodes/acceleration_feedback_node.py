@@ -106,9 +106,9 @@ class AccelerationFeedbackNode(Node):
         self.command_publisher = self.create_publisher(AccelStamped, interface.ACCEL_COMMAND,
                                                        interface.CONTROL_QOS)
         self.measured_publisher = self.create_publisher(AccelStamped, interface.MEASURED_ACCEL,
-                                                        interface.CONTROL_QOS)
+                                                        interface.RECORD_QOS)
         self.reference_publisher = self.create_publisher(
-            AccelStamped, interface.FEEDBACK_REFERENCE, interface.CONTROL_QOS)
+            AccelStamped, interface.FEEDBACK_REFERENCE, interface.RECORD_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
                                                            interface.DIAGNOSTICS, 10)
         self._subscribe(Imu, interface.IMU, self._on_imu, interface.sensor_qos(self.lockstep))

@@ -30,6 +30,12 @@ DIAGNOSTICS = '/diagnostics'
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Streams that are recorded, not acted upon (measured acceleration, the reference of each
+#: command): a deep queue so that a slow recorder loses nothing, also in lockstep, where the
+#: loop runs as fast as it can.
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Sensor streams in real time (ROS sensor-data QoS).
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                         reliability=ReliabilityPolicy.BEST_EFFORT,

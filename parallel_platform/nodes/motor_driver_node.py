@@ -31,10 +31,11 @@ class MotorDriverNode(Node):
 
     Its back end here is the simulated platform behind ``/platform/motor_torques``
     and ``/platform/brake``; a real amplifier would replace the two publishers.
-    One `MotorDrive.update` per control period: on each torque command (the
-    output carries the command's stamp, so the simulator measures the whole
-    sample-to-torque latency), or, when commands have stopped for longer than
-    the watchdog timeout, on the node's own timer.
+    One `MotorDrive.update` per control period: while enabled, on each torque
+    command (the output carries the command's stamp, so the simulator
+    measures the whole sample-to-torque latency); in every other state, and
+    once commands have stopped for longer than the watchdog timeout, on the
+    node's own timer at the control rate.
     """
 
     def __init__(self):
@@ -96,11 +97,14 @@ class MotorDriverNode(Node):
             if ok:
                 self.enable_pending = False
                 self.get_logger().info('enabled at the first valid command (enable_on_start)')
-        self._update(now, conversions.stamp_ns(message.header.stamp))
+        if self.drive.state == DriveState.ENABLED:
+            self._update(now, conversions.stamp_ns(message.header.stamp))
 
     def _on_timer(self):
+        """Updates every period unless commands drive the updates (enabled and arriving)."""
         now = self._now()
-        if self.last_update is None or now - self.last_update > self.limits.command_timeout:
+        if (self.drive.state != DriveState.ENABLED or self.last_update is None
+                or now - self.last_update > self.limits.command_timeout):
             self._update(now, self.get_clock().now().nanoseconds)
 
     # -- services ----------------------------------------------------------------------------

@@ -1,0 +1,193 @@
+"""The whole graph over loopback DDS in lockstep: the seed's steps, and an outside driver."""
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+import yaml
+
+from hinf_accel.design import load_design
+from hinf_accel.platform_plant import SimulatedPlatformPlant
+from parallel_platform.driving.profiles import make_profile
+from parallel_platform.model import load_default_platform
+
+REPO = Path(__file__).resolve().parents[1]
+BRINGUP_TIMEOUT = 900          # s of wall time; a loaded 2-core machine runs at ~0.1x
+PERIOD_NS = 1_000_000
+
+
+def _environment(domain_id):
+    environment = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                       ROS_DOMAIN_ID=str(domain_id), PYTHONPATH=str(REPO))
+    environment.pop('ROS_STATIC_PEERS', None)
+    return environment
+
+
+def _bringup(tmp_path, domain_id, *arguments):
+    summary = tmp_path / 'summary.json'
+    record = tmp_path / 'record.npz'
+    process = subprocess.run(
+        [sys.executable, '-m', 'platform_graph.bringup', '--mode', 'lockstep',
+         '--domain-id', str(domain_id), '--summary-json', str(summary),
+         '--record-npz', str(record), '--log-dir', str(tmp_path / 'logs'),
+         '--timeout', str(BRINGUP_TIMEOUT - 100), *arguments],
+        env=_environment(domain_id), capture_output=True, text=True, timeout=BRINGUP_TIMEOUT)
+    logs = ''.join(f'--- {path.name}\n{path.read_text()[-3000:]}'
+                   for path in sorted((tmp_path / 'logs').glob('*.log')))
+    assert process.returncode == 0, process.stdout + process.stderr + logs
+    return json.loads(summary.read_text()), np.load(record), logs
+
+
+@pytest.fixture(scope='module')
+def seed_steps(tmp_path_factory):
+    """Seed steps, 2 s with the compensator on, then 2 s with it switched off at run time."""
+    return _bringup(tmp_path_factory.mktemp('seed_steps'), 51, '--profile', 'seed_steps',
+                    '--duration', '2', '--feedback', 'both')
+
+
+def test_feedback_reduces_the_heave_error_at_least_five_times(seed_steps):
+    summary, _, _ = seed_steps
+    assert summary['mode'] == 'lockstep'
+    # Offline Figure 10 on the same design: 1.904 -> 0.116 m/s^2 (16.4x).
+    assert summary['rms_error_feedback'] < 0.15, summary
+    assert summary['rms_error_off'] > 1.0, summary
+    assert summary['rms_error_off'] >= 5.0 * summary['rms_error_feedback'], summary
+    assert set(summary['cpu_cores']) >= {'platform_simulator', 'motor_driver',
+                                         'dynamics_control', 'acceleration_feedback',
+                                         'driving_simulator'}
+
+
+def test_imu_through_ros_matches_the_offline_runner(seed_steps):
+    """The same reference and design offline: what the graph measured differs by far less
+    than the accelerometer noise (0.02 m/s^2 per sample)."""
+    _, record, _ = seed_steps
+    platform = load_default_platform()
+    profile = make_profile('seed_steps', platform.home_position, 1000.0)
+    count = 1900                      # the feedback-on phase: the profile's first 1.9 s
+    reference = np.array([profile.state(index).acceleration for index in range(count)])
+    offline = SimulatedPlatformPlant().run_record(
+        reference, compensator=load_design(REPO / 'config' / 'acceleration_feedback.yaml')
+        .compensator())
+    start = 1_000_000_000             # the profile starts at 1 s of sim time (after the tare)
+    graph_reference = dict(zip(record['reference_stamps'].tolist(), record['reference']))
+    graph_measured = dict(zip(record['measured_stamps'].tolist(), record['measured']))
+    np.testing.assert_array_equal(
+        np.array([graph_reference[start + index * PERIOD_NS] for index in range(count)]),
+        reference)
+    # offline.measured[k] is the sample of record period k - 1.
+    through_ros = np.array([graph_measured[start + (index - 1) * PERIOD_NS]
+                            for index in range(1, count)])
+    difference = through_ros - offline.measured[1:count]
+    rms = np.sqrt(np.mean(difference ** 2, axis=0))
+    assert np.sqrt(np.mean(offline.measured[1:count, 2] ** 2)) > 1.0
+    assert np.all(rms[:3] < 0.01), rms
+    assert np.all(rms[3:] < 0.02), rms
+    assert np.max(np.abs(difference[:, 2])) < 0.05
+
+
+# -- an outside driver ----------------------------------------------------------------------
+
+class _OutsideDriver:
+    """A reference publisher that knows only the documented topics and message types."""
+
+    def __init__(self, domain_id, heave):
+        from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=[], domain_id=domain_id)
+        self.node = rclpy.create_node('outside_driver', context=self.context)
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.types = (PoseStamped, TwistStamped, AccelStamped)
+        self.publishers = [self.node.create_publisher(kind, f'/platform/reference/{name}', qos)
+                           for kind, name in zip(self.types, ('pose', 'twist', 'accel'))]
+        self.heave = heave
+        self.next_stamp = 0
+        self.states = []
+        self.node.create_subscription(Clock, '/clock', self._on_clock, 10)
+        self.node.create_subscription(Odometry, '/platform/state', self._on_state, qos)
+        self.home_z = None
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        executor.add_node(self.node)
+        while not self.stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+        executor.remove_node(self.node)
+        executor.shutdown(timeout_sec=1.0)
+
+    def _target(self, stamp):
+        """Heave: at rest until 1.2 s, a cosine move of ``heave`` over 1 s, then at rest."""
+        t = (stamp * 1e-9 - 1.2)
+        if t <= 0.0:
+            return 0.0, 0.0, 0.0
+        if t >= 1.0:
+            return self.heave, 0.0, 0.0
+        w = np.pi
+        return (0.5 * self.heave * (1.0 - np.cos(w * t)), 0.5 * self.heave * w * np.sin(w * t),
+                0.5 * self.heave * w * w * np.cos(w * t))
+
+    def _on_state(self, message):
+        position = message.pose.pose.position
+        stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        self.states.append((stamp, position.x, position.y, position.z))
+
+    def _on_clock(self, message):
+        now = message.clock.sec * 1_000_000_000 + message.clock.nanosec
+        while self.next_stamp <= now + PERIOD_NS:
+            self._publish(self.next_stamp)
+            self.next_stamp += PERIOD_NS
+
+    def _publish(self, stamp):
+        pose_type, twist_type, accel_type = self.types
+        height, velocity, acceleration = self._target(stamp)
+        pose, twist, accel = pose_type(), twist_type(), accel_type()
+        for message in (pose, twist, accel):
+            message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp,
+                                                                            1_000_000_000)
+            message.header.frame_id = 'base'
+        pose.pose.position.z = self.home_z + height
+        pose.pose.orientation.w = 1.0
+        twist.twist.linear.z = velocity
+        accel.accel.linear.z = acceleration
+        for publisher, message in zip(self.publishers, (pose, twist, accel)):
+            publisher.publish(message)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(5.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def test_an_outside_node_drives_the_platform_through_the_documented_topics(tmp_path):
+    """The driver reads the home height from the YAML and knows nothing else of the package."""
+    document = yaml.safe_load((REPO / 'config' / 'platform.yaml').read_text())
+    driver = _OutsideDriver(52, heave=0.03)
+    driver.home_z = float(document['platform']['home_position'][2])
+    try:
+        # Compensator off: it trades pose for acceleration (its command integrates away from
+        # the reference, pulled back at 0.5 rad/s), and this test is about the pose.
+        summary, record, logs = _bringup(tmp_path, 52, '--profile', 'none', '--duration', '2',
+                                         '--feedback', 'off')
+    finally:
+        driver.close()
+    states = np.array(driver.states)
+    assert len(states), logs
+    late = states[states[:, 0] > 2.6e9]
+    assert len(late) > 100, logs
+    # 3 cm up and at rest again: the FK height within 1 mm of the target, no sideways drift.
+    np.testing.assert_allclose(late[:, 3], driver.home_z + 0.03, atol=1e-3)
+    assert np.max(np.abs(late[:, 1:3])) < 1e-3
+    assert summary['rms_error_off'] < 0.2, summary

@@ -1,5 +1,6 @@
 """Fast leg executors: all legs in one Pinocchio model, and a shared-memory process pool."""
 
+import collections
 import math
 import mmap
 import multiprocessing
@@ -418,6 +419,7 @@ class FusedLegExecutor:
 # Control words (int64) at the start of each worker's block.
 _SEQUENCE, _DONE, _SLEEPING, _STOP, _READY, _FAILED, _DISPATCH_NS, _TAKEN = range(8)
 _CONTROL_WORDS = 8
+_LONGEST_PERIOD_NS = 20_000_000  # slower cycles are not predicted
 _INPUT_FIXED = 3 + 9 + 6 + 6  # position, rotation, twist, acceleration
 
 
@@ -460,9 +462,10 @@ def _block_bytes(count):
 def _worker_main(platform, leg_indices, shm_name, wake_reader, policy):
     """Worker process: own the fused model of ``leg_indices``, serve cycles until told to stop.
 
-    Waiting policy (``policy`` dict, seconds): after a cycle, if the last
-    three dispatches were evenly spaced (a periodic control loop), sleep on
-    the wake pipe until ``wake_margin`` before the next one is due; then spin
+    Waiting policy (``policy`` dict, seconds): after a cycle, sleep on the
+    wake pipe until ``wake_margin`` before the next dispatch is due (the last
+    one plus the median of the last nine intervals, for periods under
+    20 ms: a periodic control loop); then spin
     on the sequence counter (pure spin for ``spin_pure``, then spin with
     ``sched_yield`` up to ``spin_window``); then sleep on the pipe with a
     back-off doubling from 1 ms up to ``max_sleep``. The parent writes the
@@ -488,7 +491,8 @@ def _worker_main(platform, leg_indices, shm_name, wake_reader, policy):
     max_sleep = policy['max_sleep']
     seen = int(control[_SEQUENCE])
     control[_READY] = os.getpid()
-    last_dispatch = previous_dispatch = before_previous = 0
+    last_dispatch = 0
+    intervals = collections.deque(maxlen=9)  # between recent dispatches [ns]
     clock = time.monotonic_ns
 
     def sleep(timeout_s):
@@ -510,12 +514,12 @@ def _worker_main(platform, leg_indices, shm_name, wake_reader, policy):
     while not control[_STOP]:
         if control[_SEQUENCE] == seen:
             now = clock()
-            interval = last_dispatch - previous_dispatch
-            if before_previous and abs(interval - (previous_dispatch - before_previous)) < (
-                    interval >> 3):  # a steady period: sleep until just before the next
-                wake_at = last_dispatch + interval - margin_ns
-                if wake_at - now > 50_000 and not sleep((wake_at - now) * 1e-9):
-                    return
+            if len(intervals) >= 5:  # periodic cycles: sleep until just before the next one
+                period = sorted(intervals)[len(intervals) // 2]
+                if period < _LONGEST_PERIOD_NS:
+                    wake_at = last_dispatch + period - margin_ns
+                    if wake_at - now > 50_000 and not sleep((wake_at - now) * 1e-9):
+                        return
             start = clock()
             while control[_SEQUENCE] == seen and not control[_STOP]:
                 elapsed = clock() - start
@@ -530,12 +534,14 @@ def _worker_main(platform, leg_indices, shm_name, wake_reader, policy):
                 backoff = min(2.0 * backoff, max_sleep)
             continue
         sequence = int(control[_SEQUENCE])
-        before_previous, previous_dispatch, last_dispatch = (
-            previous_dispatch, last_dispatch, int(control[_DISPATCH_NS]))
         if sequence < 0:  # a probe of the handshake alone
             seen = sequence
             control[_DONE] = sequence
             continue
+        dispatched_at = int(control[_DISPATCH_NS])
+        if last_dispatch:
+            intervals.append(dispatched_at - last_dispatch)
+        last_dispatch = dispatched_at
         state = block.state.copy()
         joints, crank = block.joints.copy(), block.crank.copy()
         seen = sequence
@@ -713,7 +719,7 @@ class SharedMemoryPoolLegExecutor:
     name = 'pool'
 
     def __init__(self, platform, workers=None, start_method='forkserver', join_timeout=5e-4,
-                 wake_margin=1e-4, spin_pure=2e-5, spin_window=3e-4, max_sleep=2e-2,
+                 wake_margin=2.5e-4, spin_pure=2e-5, spin_window=4e-4, max_sleep=2e-2,
                  ready_timeout=60.0, steal_unstarted=True, max_restarts=20):
         leg_count = len(platform.legs)
         if workers is None:

@@ -11,7 +11,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_srvs.srv import SetBool
 
-from hinf_accel.design import load_design
+from hinf_accel.design import DesignFileError, load_design
 from hinf_accel.measurement import ImuMeasurement
 from parallel_platform.control import pose_error
 from parallel_platform.model import default_config_dir, load_platform
@@ -71,7 +71,10 @@ class AccelerationFeedbackNode(Node):
         rate = values['rate_hz']
         self.period_ns = int(round(1e9 / rate))
         design_path = Path(values['design_file'] or config_dir / 'acceleration_feedback.yaml')
-        design = load_design(design_path)
+        try:
+            design = load_design(design_path)
+        except (OSError, DesignFileError) as error:
+            raise ParameterError(f"parameter 'design_file': {design_path}: {error}") from error
         if abs(design.dt * rate - 1.0) > 1e-9:
             raise ParameterError(
                 f"parameter 'rate_hz': {rate:g} Hz, but {design_path} is designed for "

@@ -11,6 +11,7 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
@@ -19,6 +20,9 @@ from parallel_platform.nodes.conversions import MessageRejected, time_msg
 
 #: Diagnostic levels.
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+RCLError = rclpy_implementation.RCLError
 
 
 class ParameterError(ValueError):
@@ -213,7 +217,11 @@ def run_node(node_class, args=None, executor_kind='events'):
         reason is printed on stderr).
     """
     argv = sys.argv if args is None else args
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as error:
+        print(f'{node_class.__name__}: invalid --ros-args: {_first_line(error)}', file=sys.stderr)
+        return 2
     stop = _Stop()
     stop.install()
     node = None

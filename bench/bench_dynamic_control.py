@@ -5,8 +5,12 @@ Run: ``make bench`` or ``.venv/bin/python bench/bench_dynamic_control.py [--cycl
 at 1 kHz; each controller warm-starts forward kinematics one period ahead
 along its last twist, so every cycle takes a real Newton step, as in the loop.
 All executors run in the same loop, one cycle each in turn, so that their
-ratios share the machine's load; medians are the figures to read, p99 shows
-the noise.
+ratios share the machine's load; then the six-leg segments alike, in a loop
+of their own so that a pool worker sees one dispatch per loop turn. By
+default the turns follow back to back (the code's own cost, warm caches);
+``--slot-ms`` starts every cycle in its own time slot instead, after a short
+sleep as in a control node (slower for every executor: cold caches). Medians
+are the figures to read, p99 shows the noise.
 """
 
 import argparse
@@ -58,6 +62,31 @@ def median_p99(samples):
     return float(np.median(samples)), float(np.percentile(samples, 99))
 
 
+class Pacer:
+    """Sleep until the next slot boundary, slots of ``slot_ms`` back to back.
+
+    A late slot moves the later boundaries back instead of being caught up, so
+    that each executor's cycle starts one fixed period after its previous one
+    (a periodic control loop, as the pool's workers expect) whenever the work
+    fits its slot.
+    """
+
+    def __init__(self, slot_ms):
+        self.slot = 1e-3 * slot_ms
+        self.boundary = None
+
+    def __call__(self):
+        if not self.slot:
+            return
+        now = time.monotonic()
+        if self.boundary is None or now > self.boundary + self.slot:
+            self.boundary = now
+        else:
+            self.boundary += self.slot
+        if self.boundary > now:
+            time.sleep(self.boundary - now)
+
+
 def warm_start(controller):
     """The controller's own forward-kinematics guess: one period ahead along its twist."""
     return (controller.position + controller.period * controller.twist[:3],
@@ -74,6 +103,12 @@ def main(argv=None):
                              'serial,fused,pool,pickle_pool')
     parser.add_argument('--workers', type=int, default=None,
                         help='pool worker processes (default: cores - 1)')
+    parser.add_argument('--slot-ms', type=float, default=0.0,
+                        help='each executor\'s cycle (and the per-step breakdown) starts '
+                             'in its own slot of this length, so every executor runs '
+                             'periodically with a short sleep before it, like a control '
+                             'node; half of it for the six-leg loop (default 0: back to '
+                             'back, the code\'s own cost with warm caches)')
     arguments = parser.parse_args(argv)
     names = [name.strip() for name in arguments.executors.split(',') if name.strip()]
     if names[0] != 'serial':
@@ -114,8 +149,10 @@ def run(platform, references, executors, arguments):
         'torque transformation', 'fused: forward kinematics', 'fused: leg configurations',
         'fused: leg Jacobians and inverses', 'fused: joint motion, drift and RNEA',
         'fused: torque transformation')}
-    newton_steps, dispatch = [], []
+    newton_steps, dispatch, states = [], [], []
+    pace = Pacer(arguments.slot_ms)
     for reference, measured in zip(references, angles):
+        pace()
         # Per-step breakdown at the serial controller's state, before its update.
         guess = warm_start(serial)
         (position, rotation, _, iterations), fk = clock_us(
@@ -135,14 +172,23 @@ def run(platform, references, executors, arguments):
         if fused is not None:
             time_fused_stages(fused, measured, warm_start(fused), twist, acceleration,
                               rotor_inertia, steps)
-        # The whole cycle, then the six legs + transform from a cold pose, per executor.
+        # The whole cycle per executor, each in its own slot.
         for name, controller in controllers.items():
+            pace()
             output, elapsed = clock_us(controller.update, measured, reference)
             cycle[name].append(elapsed)
-            state = (output.position.copy(), output.rotation.copy(), output.twist,
-                     output.commanded_acceleration)
+            if name == 'serial':
+                states.append((output.position, output.rotation, output.twist,
+                               output.commanded_acceleration))
+    # The six legs + eq. 6 from a cold pose (no forward-kinematics hand-over), interleaved
+    # and slotted the same way.
+    pace = Pacer(0.5 * arguments.slot_ms)
+    for state in states:
+        for name, controller in controllers.items():
+            pace()
+            cold = (state[0].copy(), state[1].copy(), state[2], state[3])
             six_legs[name].append(
-                clock_us(controller.inverse_dynamics.actuator_torques, *state)[1])
+                clock_us(controller.inverse_dynamics.actuator_torques, *cold)[1])
     if pool is not None:  # back to back, so the worker is spinning: the handshake alone
         dispatch = [pool.dispatch_round_trip() * 1e6 for _ in range(min(cycles, 5000))]
 

@@ -125,7 +125,9 @@ class AccelerationFeedbackNode(Node):
         self.create_service(SetBool, '~/set_enabled', self._on_set_enabled)
         self.create_timer(1.0, self._publish_diagnostics)
         if not self.lockstep:
-            self.create_timer(1.0 / rate, self._check_stale)
+            # Watches for a stale IMU at a fifth of the control rate (cheaper than a 1 kHz
+            # timer); a stale stream fades the correction out by one step per check.
+            self.create_timer(5.0 / rate, self._check_stale)
         self.get_logger().info(
             f'design {design_path} ({design.created}), compensator '
             f'{"on" if values["enabled"] else "off"}, '

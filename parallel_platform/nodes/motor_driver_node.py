@@ -71,7 +71,7 @@ class MotorDriverNode(Node):
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/emergency_stop', self._on_emergency_stop)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_timer(self.period, self._on_timer)
+        self.timer = self.create_timer(self.period, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self._publish(self.drive.update(self._now()), self.get_clock().now().nanoseconds)
 
@@ -83,8 +83,8 @@ class MotorDriverNode(Node):
     def _on_joint_state(self, message):
         angles = conversions.joint_vector(message, 'position', self.names)
         velocities = conversions.joint_vector(message, 'velocity', self.names)
-        stamp = conversions.stamp_ns(message.header.stamp) * 1e-9
-        if not self.drive.joint_state(angles, velocities, stamp):
+        # Freshness is the stream's: the reading counts from when it arrived (node clock).
+        if not self.drive.joint_state(angles, velocities, self._now()):
             raise conversions.MessageRejected('joint state refused by the drive')
 
     def _on_command(self, message):
@@ -135,6 +135,12 @@ class MotorDriverNode(Node):
         self._publish(self.drive.update(now), stamp)
 
     def _publish(self, output, stamp):
+        # Enabled, commands drive the updates and the timer only watches (at half the
+        # watchdog timeout); in every other state the timer updates once a period.
+        period = (0.5 * self.limits.command_timeout if output.state == DriveState.ENABLED
+                  else self.period)
+        if abs(self.timer.timer_period_ns - period * 1e9) > 1.0:
+            self.timer.timer_period_ns = int(round(period * 1e9))
         if output.brake != self.brake:
             self.brake = output.brake
             self.brake_publisher.publish(Bool(data=bool(output.brake)))

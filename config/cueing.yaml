@@ -23,6 +23,13 @@
 #   max_condition, and the box inside the design workspace (+-0.15 m, +-15 deg).
 #   A preset that does not fit is refused with the field to change.
 #
+# The two presets trade differently (figures: python -m parallel_platform.driving.cueing_quality):
+# the box guarantee leaves a +-0.15 m platform little translation, so a high
+# translational corner (race_car) gives sharp onset cues that lead the vehicle by
+# up to 140 deg near 2.5 rad/s (a lane change) and correlate poorly or negatively in
+# sway, while a low corner with a small clip and faster tilt (road_car) gives weak
+# onsets but follows lane changes, slaloms and sustained braking more faithfully.
+#
 # Allowed ranges (a value outside is refused, naming the field): scale 0-2,
 # input_limit 0-30 m/s^2, washout_frequency 0.1-50 rad/s, damping_ratio 0.3-3,
 # return_frequency 0.01-20 rad/s, input_limit_deg 0-360 deg/s,
@@ -32,14 +39,14 @@
 cueing:
   default_preset: road_car
   presets:
-    road_car:              # gentle: long onset cues, little tilt
+    road_car:              # smooth: tilt-dominated, low-corner translation (best correlation)
       translation:
         scale: [0.5, 0.5, 0.5]
-        input_limit: [1.8, 1.8, 2.5]
+        input_limit: [0.23, 0.23, 2.5]
         order: 3
-        washout_frequency: [4.0, 4.0, 5.0]
+        washout_frequency: [1.5, 1.5, 5.0]
         damping_ratio: 1.0
-        return_frequency: [1.0, 1.0, 1.0]
+        return_frequency: [0.3, 0.3, 1.0]
       rotation:
         scale: [0.5, 0.5, 0.3]
         input_limit_deg: [10.0, 10.0, 15.0]
@@ -49,13 +56,14 @@ cueing:
       tilt:
         enabled: true
         scale: [0.6, 0.6]
-        frequency: 2.0
+        frequency: 4.0
         max_tilt_deg: 6.0
         rate_limit_deg: 3.0
       workspace:
         crank_angle_margin_deg: 3.0
         max_condition: 20.0
-    race_car:              # sharper: higher gains and limits, faster washout, more tilt
+    race_car:              # onset-oriented: strong transient jolts from a high-corner
+                           # translation (phase-advanced: lower correlation), more tilt
       translation:
         scale: [0.6, 0.6, 0.6]
         input_limit: [2.8, 2.8, 3.5]

@@ -194,6 +194,7 @@ def test_killed_worker_falls_back_then_restarts(platform, serial):
         for cycle in range(40):
             if cycle == 10:
                 os.kill(first_pid, signal.SIGKILL)
+                assert wait_until(lambda: not executor.workers[0].alive())
             state = random_state(platform, rng)
             assert_same_result(pooled.actuator_torques(*state), serial.actuator_torques(*state))
             if cycle == 10:

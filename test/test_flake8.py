@@ -5,7 +5,8 @@ import subprocess
 import sys
 
 REPO = Path(__file__).resolve().parents[1]
-TARGETS = ['parallel_platform', 'hinf_accel', 'test', 'bench', 'setup.py']
+TARGETS = ['parallel_platform', 'hinf_accel', 'platform_graph', 'launch', 'tools', 'test', 'bench',
+           'setup.py']
 
 
 def test_flake8():

@@ -189,3 +189,18 @@ def test_colcon_data_files(colcon_install):
                 continue
             if src.is_file():
                 assert (share / folder / src.name).is_file(), f'{folder}/{src.name} not installed'
+
+
+def test_launch_file_starts_the_bringup_graph(setup_data):
+    """The launch file builds its nodes from platform_graph.bringup.NODES, and each of those
+    modules is a console script under its own name (what launch_ros's executable= names)."""
+    import ast
+    from platform_graph.bringup import NODES
+    tree = ast.parse((REPO / 'launch' / 'platform.launch.py').read_text())
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+                and node.module == 'platform_graph.bringup' for alias in node.names}
+    assert 'NODES' in imported
+    scripts = _console_scripts(setup_data)
+    for name, module in NODES:
+        executable = module.rsplit('.', 1)[1]
+        assert scripts.get(executable) == f'{module}:main', (name, executable)

@@ -4,7 +4,7 @@ One identification of all six axes (single-axis M-sequence experiments on
 the simulated platform with default parameters) is shared by the module;
 each axis is designed from it as the ``hinf_design`` command does.  Then:
 the heave resonance against the simulator's dominant mode, the validation
-fit, J by an independent frequency sweep, the closed loop with the
+fit, J by state space (no frequency grid), the closed loop with the
 simulator, and the seed's Figure 10 step test.
 """
 
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from hinf_accel import cli, design, mseq, workflow
-from hinf_accel.frequency import log_grid, response
 from hinf_accel.platform_plant import (axis_excitation, PlantSettings, SimulatedPlatformPlant,
                                        single_axis_experiments, washout)
 from hinf_accel.step_test import default_design_path, step_test
+from hinf_reference import state_space_cost
 from parallel_platform.control import ReferenceRejected
 
 AXES = design.AXIS_NAMES
@@ -165,26 +165,23 @@ def test_cross_coupling_is_measured_and_reported(experiments):
 # -- design --------------------------------------------------------------------------------
 
 
-def _independent_sweep(stage):
-    """J of eq. (8) from frequency responses only: sup sqrt(|W_T T_i|^2 + |W_S S G|^2)."""
-    omega = log_grid(1e-2, 1e4, 400)
-    synthesis = stage.synthesis
-    model = response(stage.identification.model, omega)
-    loop_gain = (response(synthesis.controller, omega)
-                 * response(stage.controller.sensor_filter, omega))
-    loop = loop_gain * model
-    upper = response(synthesis.complementary_weight, omega) * loop / (1.0 + loop)
-    lower = response(synthesis.sensitivity_weight, omega) * model / (1.0 + loop)
-    return float(np.max(np.sqrt(np.abs(upper) ** 2 + np.abs(lower) ** 2)))
-
-
 @pytest.mark.parametrize('axis', range(len(AXES)), ids=AXES)
 def test_cost_below_one_by_an_independent_sweep(designs, axis):
+    """J of eq. (8) by state space (AB13DD and a Hamiltonian bisection), no frequency grid."""
     stage = designs[axis]
-    sweep = _independent_sweep(stage)
-    print(f'{AXES[axis]}: gamma {stage.synthesis.gamma:.4f}, J (sweep) {sweep:.4f}')
-    assert sweep < 1.0
-    assert sweep == pytest.approx(stage.synthesis.sweep_norm, rel=0.02)
+    synthesis = stage.synthesis
+    slicot, hamiltonian, poles = state_space_cost(
+        stage.identification.model, synthesis.controller,
+        stage.complementary_weight.transfer_function(),
+        stage.sensitivity_weight.transfer_function(), stage.controller.sensor_filter)
+    print(f'{AXES[axis]}: gamma {synthesis.gamma:.4f}, J (AB13DD) {slicot:.4f}, '
+          f'J (Hamiltonian) {hamiltonian:.4f}, J (sweep) {synthesis.sweep_norm:.4f}')
+    assert np.max(poles.real) < 0.0
+    # The bisection's imaginary-axis test limits it to a few 1e-5 on these
+    # stiff loops (measured: at most 2.6e-5, heave).
+    assert hamiltonian == pytest.approx(slicot, rel=1e-4)
+    assert slicot < 1.0
+    assert synthesis.sweep_norm == pytest.approx(slicot, rel=1e-3)
 
 
 def test_closed_loop_with_the_simulator_is_stable(plant, design_file):

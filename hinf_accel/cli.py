@@ -59,6 +59,10 @@ def _parser():
                         help='record length per axis and round, s (default 8)')
     parser.add_argument('--spec', type=float, default=None,
                         help='largest allowed max |H - G_D| over 1-150 rad/s (default 0.25)')
+    parser.add_argument('--rate-hz', type=float, default=None,
+                        help='control (and IMU) rate of the simulated platform [Hz] (default: '
+                             'config/dynamic_control.yaml, 1000); the graph loads a design '
+                             'made for its own rate')
     parser.add_argument('--jobs', type=int, default=None,
                         help='experiments in parallel processes (default: up to 2 by CPU)')
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG report')
@@ -160,12 +164,31 @@ def _run_identify(arguments, settings, jobs, quiet):
     return 0
 
 
+def _plant(rate):
+    """The simulated platform at the default rate or, with encoders and IMU, at ``rate``."""
+    from hinf_accel.platform_plant import SimulatedPlatformPlant
+    if rate is None:
+        return SimulatedPlatformPlant()
+    import dataclasses
+
+    from parallel_platform.closed_loop import load_default_dynamic_control_config
+    from parallel_platform.simulator import load_default_simulator_config
+    control = dataclasses.replace(load_default_dynamic_control_config(), rate=rate)
+    simulator = load_default_simulator_config()
+    simulator = dataclasses.replace(simulator, imu=dataclasses.replace(simulator.imu, rate=rate))
+    return SimulatedPlatformPlant(control_config=control, simulator_config=simulator)
+
+
 def main(argv=None):
     """Entry point of ``hinf_design``; returns the exit status."""
     arguments = _parser().parse_args(argv)
     command = arguments.command or ('design' if arguments.from_log else 'iterate')
     if arguments.from_log is not None and command != 'design':
         print('hinf_design: --from-log goes with the design command', file=sys.stderr)
+        return 2
+    if arguments.rate_hz is not None and not 100.0 <= arguments.rate_hz <= 2000.0:
+        print('hinf_design: --rate-hz must be in [100, 2000] and divide the simulator rate',
+              file=sys.stderr)
         return 2
     if arguments.rounds < 0 or (arguments.duration is not None and arguments.duration <= 0):
         print('hinf_design: --rounds must be >= 0 and --duration > 0', file=sys.stderr)
@@ -198,14 +221,13 @@ def main(argv=None):
             return 2
         progress.close()
     else:
-        from hinf_accel.platform_plant import SimulatedPlatformPlant
         from parallel_platform.control import ReferenceRejected
 
         verify = command == 'iterate'
         rounds = arguments.rounds if verify else 1
         progress = _Progress(6 * (rounds + int(verify)) + 6 * rounds, quiet)
         try:
-            result = workflow.iterate_on_platform(SimulatedPlatformPlant(), rounds=rounds,
+            result = workflow.iterate_on_platform(_plant(arguments.rate_hz), rounds=rounds,
                                                   spec=spec, settings=settings, jobs=jobs,
                                                   progress=progress, verify=verify)
         except ReferenceRejected as error:

@@ -280,6 +280,14 @@ def run(arguments):
             'controller': {key: _number(controller, key) for key in (
                 'rate_hz', 'execution_ms_p50', 'execution_ms_p99', 'deadline_miss_fraction',
                 'late_inputs')},
+            # Where the sample-to-torque time goes (real time): each figure counts from the
+            # encoder sample's stamp.
+            'hops_ms': {
+                'sample_to_controller': _percentiles(controller, 'latency_ms'),
+                'controller_cycle': _percentiles(controller, 'execution_ms'),
+                'sample_to_driver': _percentiles(monitor.diagnostic('motor_driver: drive'),
+                                                 'command_latency_ms'),
+                'sample_to_applied': _percentiles(simulator, 'latency_ms')},
             'rms_error_feedback': errors.get('on', float('nan')),
             'rms_error_off': errors.get('off', float('nan')),
             'cpu_cores': cpu,
@@ -322,6 +330,11 @@ def _number(diagnostic, key):
         return float('nan')
 
 
+def _percentiles(diagnostic, prefix):
+    return {'p50': _number(diagnostic, f'{prefix}_p50'),
+            'p99': _number(diagnostic, f'{prefix}_p99')}
+
+
 def format_summary(result):
     """The summary as a few lines of text."""
     lines = [f"mode {result['mode']}, {result['rate_hz']:g} Hz, profile {result['profile']}, "
@@ -335,6 +348,9 @@ def format_summary(result):
              f"controller: {result['controller']['rate_hz']:.0f} Hz, cycle p50 "
              f"{result['controller']['execution_ms_p50']:.3f} ms, p99 "
              f"{result['controller']['execution_ms_p99']:.3f} ms",
+             'where the time goes (p50 / p99 ms from the sample stamp): ' + ', '.join(
+                 f"{name.replace('_', ' ')} {value['p50']:.2f} / {value['p99']:.2f}"
+                 for name, value in result['hops_ms'].items()),
              'CPU cores: ' + ', '.join(f'{name} {value:.2f}'
                                        for name, value in result['cpu_cores'].items())]
     return '\n'.join(lines)

@@ -129,6 +129,10 @@ class DynamicsControlNode(Node):
     def _on_joint_state(self, message):
         angles = conversions.joint_vector(message, 'position', self.names)
         stamp = conversions.stamp_ns(message.header.stamp)
+        if not self.lockstep:
+            # Real time: the hop from the sample's stamp to this callback (the latency
+            # statistic of this node; the cycle's own time is its execution time).
+            self.statistics.latency.add((time.time_ns() - stamp) * 1e-9)
         if self.last_cycle_stamp is not None and stamp <= self.last_cycle_stamp:
             return      # a repeat of an answered sample (lockstep republishes while waiting)
         self.joint_states.add(stamp, angles)

@@ -1,5 +1,7 @@
 """The only node that commands the motors: limits, enable state, watchdog, controlled stop."""
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -7,6 +9,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
 from parallel_platform.drive import DriveState, load_drive_limits, MotorDrive
+from parallel_platform.loop_statistics import SampleWindow
 from parallel_platform.model import default_config_dir, load_platform
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
@@ -50,6 +53,7 @@ class MotorDriverNode(Node):
         self.drive = MotorDrive(self.platform, self.limits, self.period)
         self.names = interface.ACTUATOR_JOINT_NAMES
         self.rejections = Rejections(self)
+        self.command_latency = SampleWindow()
         self.enable_pending = values['enable_on_start']
         self.last_update = None
         self.brake = None
@@ -90,6 +94,9 @@ class MotorDriverNode(Node):
     def _on_command(self, message):
         torques = conversions.joint_vector(message, 'effort', self.names)
         now = self._now()
+        if not self.lockstep:
+            self.command_latency.add((time.time_ns()
+                                      - conversions.stamp_ns(message.header.stamp)) * 1e-9)
         if not self.drive.command(torques, now):
             raise conversions.MessageRejected('torque command refused by the drive')
         if self.enable_pending:
@@ -155,6 +162,9 @@ class MotorDriverNode(Node):
         values = {'state': output.state.value, 'brake': output.brake,
                   'fault': output.fault or '', 'fault_time': output.fault_time or '',
                   'rejected_messages': self.rejections.total()}
+        latency = self.command_latency.summary(1e3)
+        values.update({'command_latency_ms_p50': latency['p50'],
+                       'command_latency_ms_p99': latency['p99']})
         values.update(self.drive.counters)
         self.diagnostics_publisher.publish(diagnostic_array(
             self.get_clock().now().nanoseconds,

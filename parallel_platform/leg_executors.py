@@ -875,6 +875,8 @@ class SharedMemoryPoolLegExecutor:
         next_check = start + check_every
         while control[_DONE] != sequence:
             now = time.monotonic_ns()
+            if now - start > 20_000:
+                os.sched_yield()  # let the worker run if it shares this core
             if now >= next_check:
                 if not worker.alive():
                     self._fallback('dead', worker)
@@ -938,11 +940,14 @@ class SharedMemoryPoolLegExecutor:
         self._sequence += 1
         for worker in self.workers:
             worker.dispatch(-self._sequence)
-        deadline = time.monotonic_ns() + 100_000_000
+        begun = time.monotonic_ns()
         for worker in self.workers:
-            while (worker.block.control[_DONE] != -self._sequence
-                   and time.monotonic_ns() < deadline):
-                pass
+            while worker.block.control[_DONE] != -self._sequence:
+                waited = time.monotonic_ns() - begun
+                if waited > 100_000_000:
+                    break
+                if waited > 20_000:
+                    os.sched_yield()  # let a worker that shares this core run
         return (time.perf_counter_ns() - start) * 1e-9
 
     def status(self):

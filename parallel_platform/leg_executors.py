@@ -579,6 +579,8 @@ class _Worker:
         self.wake_writer = None
         self.dispatched = 0
         self.retry_at = 0.0
+        self.window_given = self.window_served = 0
+        self.benched_until = 0  # cycle count before which the worker is not used
 
     def start(self):
         """Start (or restart) the process; it is usable once ``ready``."""
@@ -702,6 +704,13 @@ class SharedMemoryPoolLegExecutor:
         Restarts of dead workers over the pool's life; beyond that the parent
         computes their legs (a worker that keeps dying must not cost a restart
         every cycle).
+    bench_window, bench_cycles : int
+        A worker whose share was done by the parent in more than 3/4 of the
+        last ``bench_window`` cycles it was given (a loaded machine: it is not
+        scheduled in time) is neither woken nor dispatched for the next
+        ``bench_cycles`` cycles; with no worker in use the parent runs all legs
+        in one fused model, so the pool then costs what the fused executor
+        does instead of two half-size evaluations plus the handshake.
 
     Notes
     -----
@@ -720,7 +729,8 @@ class SharedMemoryPoolLegExecutor:
 
     def __init__(self, platform, workers=None, start_method='forkserver', join_timeout=5e-4,
                  wake_margin=2.5e-4, spin_pure=2e-5, spin_window=4e-4, max_sleep=2e-2,
-                 ready_timeout=60.0, steal_unstarted=True, max_restarts=20):
+                 ready_timeout=60.0, steal_unstarted=True, max_restarts=20,
+                 bench_window=200, bench_cycles=2000):
         leg_count = len(platform.legs)
         if workers is None:
             workers = max(1, min(leg_count - 1, (os.cpu_count() or 2) - 1))
@@ -737,6 +747,10 @@ class SharedMemoryPoolLegExecutor:
         # Models of the workers' legs, for the cycles the parent computes them.
         self.fallback_models = [FusedLegModel(platform, self.kinematics, self.leg_chains, share)
                                 for share in shares[1:]]
+        # All legs at once, for the cycles in which no worker is used.
+        self.all_legs_model = FusedLegModel(platform, self.kinematics, self.leg_chains,
+                                            range(leg_count))
+        self.bench_window, self.bench_cycles = bench_window, bench_cycles
         self.join_timeout_ns = int(join_timeout * 1e9)
         self.steal_unstarted = steal_unstarted
         self.max_restarts = max_restarts
@@ -762,6 +776,7 @@ class SharedMemoryPoolLegExecutor:
         self._accelerations = np.empty((leg_count, 6))
         self._state = np.empty(_INPUT_FIXED)
         self.counters = {'cycles': 0, 'worker_cycles': 0, 'restarts': 0, 'fallbacks': 0,
+                         'benched': 0, 'benchings': 0,
                          'fallbacks_dead': 0, 'fallbacks_late': 0, 'fallbacks_not_started': 0,
                          'fallbacks_not_ready': 0, 'fallbacks_failed': 0}
         self.last_fallback = None
@@ -785,8 +800,10 @@ class SharedMemoryPoolLegExecutor:
 
         Also wakes sleeping workers, so that they spin by the time of the dispatch.
         """
+        cycle = self.counters['cycles']
         for worker in self.workers:
-            worker.wake()
+            if cycle >= worker.benched_until:
+                worker.wake()
         position, rotation, joints, crank, iterations = self._legs.solve(
             np.asarray(angles, dtype=float), initial_position, initial_rotation, tolerance,
             max_iterations)
@@ -806,9 +823,12 @@ class SharedMemoryPoolLegExecutor:
         state[3:12] = rotation.reshape(-1)
         state[12:18] = twist
         state[18:] = acceleration
+        cycle = self.counters['cycles']
         dispatched = []
-        for index, worker in enumerate(self.workers):
-            if worker.ready:
+        for worker in self.workers:
+            if cycle < worker.benched_until:
+                self.counters['benched'] += 1
+            elif worker.ready:
                 legs = worker.leg_indices
                 worker.dispatch(sequence, state, joints[legs[0]:legs[-1] + 1],
                                 crank[legs[0]:legs[-1] + 1])
@@ -816,18 +836,29 @@ class SharedMemoryPoolLegExecutor:
             else:
                 self._fallback('not_ready', worker)
                 self._tend(worker)
-        own = self.parent_model.evaluate(position, rotation, twist, acceleration,
-                                         joints[self.parent_legs], crank[self.parent_legs])
-        self._store(self.parent_model.leg_indices, own)
-        for index, worker in enumerate(self.workers):
-            if worker in dispatched and self._join(worker, sequence):
-                self._copy(worker)
-                self.counters['worker_cycles'] += 1
-            else:
-                model = self.fallback_models[index]
-                self._store(model.leg_indices, model.evaluate(
-                    position, rotation, twist, acceleration, joints[model.leg_indices],
-                    crank[model.leg_indices]))
+        if not dispatched:
+            self._store(range(self._leg_count), self.all_legs_model.evaluate(
+                position, rotation, twist, acceleration, joints, crank))
+        else:
+            own = self.parent_model.evaluate(position, rotation, twist, acceleration,
+                                             joints[self.parent_legs], crank[self.parent_legs])
+            self._store(self.parent_model.leg_indices, own)
+            for index, worker in enumerate(self.workers):
+                if worker not in dispatched:
+                    model = self.fallback_models[index]
+                    self._store(model.leg_indices, model.evaluate(
+                        position, rotation, twist, acceleration, joints[model.leg_indices],
+                        crank[model.leg_indices]))
+                elif self._join(worker, sequence):
+                    self._copy(worker)
+                    self.counters['worker_cycles'] += 1
+                    self._score(worker, True)
+                else:
+                    self._score(worker, False)
+                    model = self.fallback_models[index]
+                    self._store(model.leg_indices, model.evaluate(
+                        position, rotation, twist, acceleration, joints[model.leg_indices],
+                        crank[model.leg_indices]))
         actuator_torques, jacobian, actuator_accelerations = combine_stacked(
             self._inverse_jacobians, self._torques, self._accelerations, self.rotor_inertia)
         self.counters['cycles'] += 1
@@ -900,6 +931,16 @@ class SharedMemoryPoolLegExecutor:
         self.last_fallback = {'reason': reason, 'legs': worker.leg_indices,
                               'cycle': self.counters['cycles']}
 
+    def _score(self, worker, served):
+        """Count a dispatched share; bench a worker that seldom gets to run in time."""
+        worker.window_given += 1
+        worker.window_served += served
+        if worker.window_given >= self.bench_window:
+            if 4 * worker.window_served < worker.window_given:
+                worker.benched_until = self.counters['cycles'] + 1 + self.bench_cycles
+                self.counters['benchings'] += 1
+            worker.window_given = worker.window_served = 0
+
     def _tend(self, worker):
         """A worker that is not ready: restart it if it has died, else let it start."""
         if worker.process is None:
@@ -962,13 +1003,17 @@ class SharedMemoryPoolLegExecutor:
             finished its share), ``fallbacks_late`` (started, not done within
             ``join_timeout``), ``fallbacks_dead``, ``fallbacks_not_ready``
             (restarting), ``fallbacks_failed`` (the worker's legs raised);
-            ``restarts``; ``workers`` (legs, pid, ready); ``parent_legs``;
+            ``restarts``; ``benched`` (worker shares not offered because the
+            worker was benched) and ``benchings``; ``workers`` (legs, pid,
+            ready, benched); ``parent_legs``;
             ``last_fallback`` (reason, legs, cycle) and ``last_start_error``.
         """
         status = {'name': self.name, **self.counters,
                   'workers': [{'legs': list(w.leg_indices),
                                'pid': None if w.process is None else w.process.pid,
-                               'ready': w.ready} for w in self.workers],
+                               'ready': w.ready,
+                               'benched': self.counters['cycles'] < w.benched_until}
+                              for w in self.workers],
                   'parent_legs': [int(i) for i in self.parent_legs],
                   'last_fallback': self.last_fallback,
                   'last_start_error': self.last_start_error}

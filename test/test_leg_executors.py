@@ -83,6 +83,12 @@ def process_exists(pid):
     return True
 
 
+def process_state(pid):
+    """The state letter of /proc/PID/stat ('R', 'S', 'T' for stopped, ...)."""
+    with open(f'/proc/{pid}/stat') as stream:
+        return stream.read().rsplit(')', 1)[1].split()[0]
+
+
 def wait_until(condition, timeout=WAIT):
     deadline = time.monotonic() + timeout
     while not condition():
@@ -305,3 +311,29 @@ def test_build_dynamic_controller_is_build_controller_on_another_executor(platfo
         assert relative_difference(actual.actuator_torques, expected.actuator_torques) < RELATIVE
     finally:
         controller.inverse_dynamics.close()
+
+
+def test_a_worker_that_never_gets_to_run_is_benched(platform, serial):
+    """A stopped worker (as on a machine too loaded to schedule it) stops being offered work."""
+    executor = SharedMemoryPoolLegExecutor(platform, workers=1, bench_window=10,
+                                           bench_cycles=5)
+    pid = executor.workers[0].process.pid
+    try:
+        pooled = VirtualCutInverseDynamics(platform, executor)
+        rng = np.random.default_rng(41)
+        os.kill(pid, signal.SIGSTOP)
+        assert wait_until(lambda: process_state(pid) == 'T')
+        for cycle in range(12):
+            state = random_state(platform, rng)
+            assert_same_result(pooled.actuator_torques(*state), serial.actuator_torques(*state))
+        status = executor.status()
+        assert status['fallbacks_not_started'] == 10 and status['benchings'] == 1
+        assert status['benched'] == 2 and status['workers'][0]['benched']
+        for cycle in range(4):  # benched for five cycles, then offered work again
+            state = random_state(platform, rng)
+            assert_same_result(pooled.actuator_torques(*state), serial.actuator_torques(*state))
+        status = executor.status()
+        assert status['benched'] == 5 and status['fallbacks_not_started'] == 11
+    finally:
+        os.kill(pid, signal.SIGCONT)
+        executor.close()

@@ -103,6 +103,10 @@ def main(argv=None):
                              'serial,fused,pool,pickle_pool')
     parser.add_argument('--workers', type=int, default=None,
                         help='pool worker processes (default: cores - 1)')
+    parser.add_argument('--keep-workers', action='store_true',
+                        help='never bench a pool worker that misses its cycles (the raw '
+                             'pool; by default a worker the machine cannot schedule in time '
+                             'is benched and the parent runs all legs fused)')
     parser.add_argument('--slot-ms', type=float, default=0.0,
                         help='each executor\'s cycle (and the per-step breakdown) starts '
                              'in its own slot of this length, so every executor runs '
@@ -118,7 +122,11 @@ def main(argv=None):
     executors = {}
     try:
         for name in names:
-            options = {'workers': arguments.workers} if name == 'pool' else {}
+            options = {}
+            if name == 'pool':
+                options = {'workers': arguments.workers}
+                if arguments.keep_workers:
+                    options['bench_window'] = 2 ** 62
             executors[name] = make_leg_executor(name, platform, **options)
         run(platform, references, executors, arguments)
     finally:
@@ -262,7 +270,11 @@ def report(summary, cycle, six_legs, steps, newton_steps, dispatch, executors):
             status = executor.status()
             print('pool status: ' + ', '.join(f'{key} {status[key]}' for key in (
                 'cycles', 'worker_cycles', 'fallbacks', 'fallbacks_not_started',
-                'fallbacks_late', 'fallbacks_dead', 'restarts')))
+                'fallbacks_late', 'fallbacks_dead', 'restarts', 'benched', 'benchings')))
+            if status['benched'] > status['worker_cycles']:
+                print('  (the worker was benched for most cycles: the machine did not schedule '
+                      'it in time, so the pool figures are mostly the parent running all '
+                      'legs fused; --keep-workers measures the raw pool)')
     print()
     goals(summary, steps, dispatch)
 

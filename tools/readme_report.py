@@ -72,7 +72,7 @@ def _run(arguments, timeout=1800):
 
 def _machine(before, after):
     return (f'{os.cpu_count()} cores, load average {before:.2f} before and {after:.2f} after '
-            'the run (other work shares the cores)')
+            'the run; other work shares the cores')
 
 
 # -- workspace and stability ---------------------------------------------------------------

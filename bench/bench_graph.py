@@ -12,8 +12,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _run(rate, duration, executor, design, domain_id, out):
     summary = out / f'graph_{rate:g}hz_{executor}.json'
+    feedback = 'both' if design is None or design.is_file() else 'off'
+    if feedback == 'off':
+        print(f'no design for {rate:g} Hz ({design}): dynamic control only', flush=True)
+        design = None
     command = [sys.executable, '-m', 'platform_graph.bringup', '--mode', 'realtime',
-               '--profile', 'seed_steps', '--duration', str(duration), '--feedback', 'both',
+               '--profile', 'seed_steps', '--duration', str(duration), '--feedback', feedback,
                '--rate-hz', str(rate), '--executor', executor, '--domain-id', str(domain_id),
                '--summary-json', str(summary), '--log-dir', str(out / f'logs_{rate:g}hz')]
     if design:
@@ -69,7 +73,8 @@ def main(argv=None):
                  f"{row['latency_ms']['p50']:.2f} / {row['latency_ms']['p99']:.2f}"]
         cells += [f"{hops[key]['p50']:.2f} / {hops[key]['p99']:.2f}"
                   for key in ('sample_to_controller', 'controller_cycle', 'sample_to_driver')]
-        cells += [f"{row['rms_error_feedback']:.3f} / {row['rms_error_off']:.3f}",
+        cells += [f"{row.get('rms_error_feedback', float('nan')):.3f} / "
+                  f"{row['rms_error_off']:.3f}",
                   f"{row.get('rms_ratio', float('nan')):.1f}x",
                   f"{sum(row['cpu_cores'].values()):.2f}"]
         print('| ' + ' | '.join(cells) + ' |')

@@ -216,7 +216,7 @@ def figure10_block(document):
     figure = document['figure10']
     metrics = figure['metrics']
     mode = figure['mode_frequency']
-    return (f'- **Figure 10** (`make run`), the ±5 m/s^2 heave steps: RMS error against the\n'
+    return (f'- **Figure 10** (`make figures`), the ±5 m/s^2 heave steps: RMS error against the\n'
             f'  G_D-filtered reference is {metrics["rms_ratio"]:.1f}x smaller '
             f'({metrics["dynamic"]["rms_error"]:.3f} to {metrics["feedback"]["rms_error"]:.3f} '
             f'm/s^2), the vibration\n  at {0.7 * mode:.0f}-{1.3 * mode:.0f} rad/s is '

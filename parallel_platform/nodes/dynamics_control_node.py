@@ -12,8 +12,9 @@ from sensor_msgs.msg import JointState
 
 from parallel_platform import dynamics
 from parallel_platform.closed_loop import load_dynamic_control_config
-from parallel_platform.control import (check_reference, DesiredState, ReferenceRejected,
-                                       ResolvedAccelerationController)
+from parallel_platform.control import DesiredState, ResolvedAccelerationController
+from parallel_platform.guards import (ForwardKinematicsHold, is_from_future, is_stale,
+                                      load_guard_config, WorkspaceGuard)
 from parallel_platform.kinematics import KinematicsError
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import default_config_dir, load_platform
@@ -38,6 +39,8 @@ PARAMETERS = (
     ParameterSpec('anchor_frequency', 0.0, 'feedback source: pull of the integrated pose '
                   'towards the reference pose [rad/s]; 0 when the feedback node anchors '
                   'outside its loop', bounds=(0.0, 10.0)),
+    ParameterSpec('guards_file', '', 'reference and state guards YAML; empty: '
+                  'config/guards.yaml'),
     ParameterSpec('initial_position', [0.0], 'endplate position at rest at start, the '
                   'forward-kinematics guess [m]; [0.0]: home', bounds=(-5.0, 5.0)),
 )
@@ -81,6 +84,10 @@ class DynamicsControlNode(Node):
         self.integrator = ReferenceIntegrator(
             ReferenceIntegratorConfig(config.period, values['anchor_frequency']),
             self.initial_position)
+        guard_config = load_guard_config(values['guards_file'] or config_dir / 'guards.yaml')
+        self.guard_config = guard_config
+        self.guard = WorkspaceGuard(self.platform, guard_config)
+        self.kinematics_hold = ForwardKinematicsHold(guard_config.forward_kinematics_hold_cycles)
         self.follow_feedback = values['acceleration_source'] == 'feedback'
         self.names = interface.ACTUATOR_JOINT_NAMES
         self.rejections = Rejections(self)
@@ -95,6 +102,9 @@ class DynamicsControlNode(Node):
         self.late_inputs = 0
         self.kinematics_failures = 0
         self.rejected_references = 0
+        self.clipped_references = 0
+        self.stale_joint_states = 0
+        self.last_output = None
         self.last_desired = None
         self.last_error = ''
 
@@ -132,7 +142,13 @@ class DynamicsControlNode(Node):
         if not self.lockstep:
             # Real time: the hop from the sample's stamp to this callback (the latency
             # statistic of this node; the cycle's own time is its execution time).
-            self.statistics.latency.add((time.time_ns() - stamp) * 1e-9)
+            age = (time.time_ns() - stamp) * 1e-9
+            self.statistics.latency.add(age)
+            if is_stale(0.0, age, self.guard_config.joint_state_max_age):
+                self.stale_joint_states += 1
+                raise conversions.MessageRejected(f'joint state {age * 1e3:.1f} ms old')
+            if is_from_future(age, 0.0, self.guard_config.future_tolerance):
+                raise conversions.MessageRejected(f'joint state {-age * 1e3:.1f} ms ahead')
         if self.last_cycle_stamp is not None and stamp <= self.last_cycle_stamp:
             return      # a repeat of an answered sample (lockstep republishes while waiting)
         self.joint_states.add(stamp, angles)
@@ -216,24 +232,33 @@ class DynamicsControlNode(Node):
             self.controller.reset(angles, self.initial_position, np.eye(3))
             self.started = True
         desired = self._desired(value)
-        try:
-            check_reference(self.platform, desired)
-            self.last_desired = desired
-        except ReferenceRejected as error:
+        guarded_desired, clipped, reason = self.guard.clip_reference(desired)
+        if guarded_desired is None:
+            # Not a pose at all: hold the last good reference at rest.
             self.rejected_references += 1
-            self.last_error = f'reference rejected: {error}'
-            self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
             held = self.last_desired or DesiredState(self.initial_position, np.eye(3))
-            desired = DesiredState(held.position, held.rotation)
+            guarded_desired = DesiredState(held.position, held.rotation)
+        elif clipped:
+            self.clipped_references += 1
+        if clipped:
+            self.last_error = f'reference clipped to the workspace: {reason}'
+            self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
+        else:
+            self.last_desired = guarded_desired
         try:
-            output = self.controller.update(angles, desired)
+            output = self.controller.update(angles, guarded_desired)
         except KinematicsError as error:
-            # No torque: the motor driver's watchdog stops the platform.
+            decision = self.kinematics_hold.update(False, error=str(error))
             self.kinematics_failures += 1
-            self.last_error = f'forward kinematics failed: {error}'
+            self.last_error = decision.reason
             self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
-            self.started = False
-            return
+            if decision.request_stop or self.last_output is None:
+                # No torque: the motor driver's watchdog stops the platform.
+                return
+            output = self.last_output
+        else:
+            self.kinematics_hold.update(True, output)
+            self.last_output = output
         self.torque_publisher.publish(conversions.joint_state_msg(
             stamp, self.names, effort=output.actuator_torques))
         self.state_publisher.publish(conversions.odometry_msg(
@@ -247,12 +272,15 @@ class DynamicsControlNode(Node):
         values.update({'executor': self.executor_name, 'late_inputs': self.late_inputs,
                        'kinematics_failures': self.kinematics_failures,
                        'rejected_references': self.rejected_references,
+                       'clipped_references': self.clipped_references,
+                       'stale_joint_states': self.stale_joint_states,
                        'rejected_messages': self.rejections.total()})
         status = getattr(self.controller.inverse_dynamics.executor, 'status', None)
         if status is not None:
             values.update({f'executor_{key}': value for key, value in status().items()})
         level = ERROR if self.kinematics_failures else (
-            WARN if self.rejected_references or self.statistics.miss_fraction > 0.005 else OK)
+            WARN if self.rejected_references or self.clipped_references
+            or self.statistics.miss_fraction > 0.005 else OK)
         message = self.last_error or 'running'
         stamp = self.get_clock().now().nanoseconds
         self.diagnostics_publisher.publish(diagnostic_array(

@@ -34,11 +34,11 @@ class MotorDriverNode(Node):
 
     Its back end here is the simulated platform behind ``/platform/motor_torques``
     and ``/platform/brake``; a real amplifier would replace the two publishers.
-    One `MotorDrive.update` per control period: while enabled, on each torque
-    command (the output carries the command's stamp, so the simulator
-    measures the whole sample-to-torque latency); in every other state, and
-    once commands have stopped for longer than the watchdog timeout, on the
-    node's own timer at the control rate.
+    One `MotorDrive.update` per control period: on each torque command (the
+    output carries the command's stamp, so the simulator measures the whole
+    sample-to-torque latency, and in lockstep each period's torque answers
+    that period's command), or, once commands have stopped for longer than the
+    watchdog timeout, on the node's own timer at the control rate.
     """
 
     def __init__(self):
@@ -56,6 +56,7 @@ class MotorDriverNode(Node):
         self.command_latency = SampleWindow()
         self.enable_pending = values['enable_on_start']
         self.last_update = None
+        self.last_command = None
         self.brake = None
         self.output = None
         self.torque_publisher = self.create_publisher(JointState, interface.MOTOR_TORQUES,
@@ -104,14 +105,20 @@ class MotorDriverNode(Node):
             if ok:
                 self.enable_pending = False
                 self.get_logger().info('enabled at the first valid command (enable_on_start)')
-        if self.drive.state == DriveState.ENABLED:
-            self._update(now, conversions.stamp_ns(message.header.stamp))
+        self.last_command = now
+        self._update(now, conversions.stamp_ns(message.header.stamp))
+
+    def _commands_absent(self, now):
+        if self.last_command is None:
+            # Before the first command: in lockstep every output advances the simulator, so
+            # the driver waits for the controller rather than run the platform without it.
+            return not self.lockstep
+        return now - self.last_command > self.limits.command_timeout
 
     def _on_timer(self):
-        """Updates every period unless commands drive the updates (enabled and arriving)."""
+        """Updates once a period while no commands arrive (the watchdog and the stop)."""
         now = self._now()
-        if (self.drive.state != DriveState.ENABLED or self.last_update is None
-                or now - self.last_update > self.limits.command_timeout):
+        if self._commands_absent(now):
             self._update(now, self.get_clock().now().nanoseconds)
 
     # -- services ----------------------------------------------------------------------------
@@ -142,25 +149,31 @@ class MotorDriverNode(Node):
         self._publish(self.drive.update(now), stamp)
 
     def _publish(self, output, stamp):
-        # Enabled, commands drive the updates and the timer only watches (at half the
-        # watchdog timeout); in every other state the timer updates once a period.
-        period = (0.5 * self.limits.command_timeout if output.state == DriveState.ENABLED
-                  else self.period)
+        # While commands arrive they drive the updates (in lockstep too, so each period's
+        # torque answers that period's command) and the timer only watches, at half the
+        # watchdog timeout; without commands the timer updates once a period.
+        period = (self.period if self._commands_absent(self._now())
+                  else 0.5 * self.limits.command_timeout)
         if abs(self.timer.timer_period_ns - period * 1e9) > 1.0:
             self.timer.timer_period_ns = int(round(period * 1e9))
         if output.brake != self.brake:
             self.brake = output.brake
             self.brake_publisher.publish(Bool(data=bool(output.brake)))
-        if self.output is None or output.state != self.output.state:
+        changed = self.output is None or output.state != self.output.state
+        if changed:
             self.get_logger().info(f'drive {output.state.value}: {output.reason}')
         self.output = output
         self.torque_publisher.publish(conversions.joint_state_msg(
             stamp, self.names, effort=output.torques))
+        if changed:
+            # An operator learns of a stop at once, not up to a diagnostics period later.
+            self._publish_diagnostics()
 
     def _publish_diagnostics(self):
         output = self.output
         values = {'state': output.state.value, 'brake': output.brake,
-                  'fault': output.fault or '', 'fault_time': output.fault_time or '',
+                  'fault': output.fault or '',
+                  'fault_time': '' if output.fault_time is None else output.fault_time,
                   'rejected_messages': self.rejections.total()}
         latency = self.command_latency.summary(1e3)
         values.update({'command_latency_ms_p50': latency['p50'],

@@ -16,7 +16,7 @@ dynamics_control:
   ros__parameters:
     rate_hz: 1000.0
     control_file: ''            # config/dynamic_control.yaml: gains
-    executor: serial
+    executor: auto              # fastest of serial, fused, pool by a trial at start-up
     acceleration_source: feedback
     anchor_frequency: 0.0       # the feedback node anchors, outside its loop
 acceleration_feedback:

@@ -49,7 +49,7 @@ def parser():
                         help='both: the profile runs with the compensator on, then it is '
                         'switched off at run time for a second phase')
     result.add_argument('--rate-hz', type=float, default=1000.0, help='control rate [Hz]')
-    result.add_argument('--executor', default='serial',
+    result.add_argument('--executor', default='auto',
                         help='leg executor of dynamics_control (see its parameter)')
     result.add_argument('--design-file', default='',
                         help='design YAML for the feedback node (made for --rate-hz)')

@@ -12,10 +12,11 @@ from sensor_msgs.msg import JointState
 
 from parallel_platform import dynamics
 from parallel_platform.closed_loop import load_dynamic_control_config
-from parallel_platform.control import DesiredState, ResolvedAccelerationController
+from parallel_platform.control import DesiredState
 from parallel_platform.guards import (ForwardKinematicsHold, is_from_future, is_stale,
                                       load_guard_config, WorkspaceGuard)
 from parallel_platform.kinematics import KinematicsError
+from parallel_platform.leg_executors import build_dynamic_controller
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import default_config_dir, load_platform
 from parallel_platform.nodes import conversions, interface
@@ -30,7 +31,8 @@ PARAMETERS = (
                   bounds=(50.0, 2000.0)),
     ParameterSpec('platform_file', '', 'platform YAML; empty: config/platform.yaml'),
     ParameterSpec('control_file', '', 'gains YAML; empty: config/dynamic_control.yaml'),
-    ParameterSpec('executor', 'serial', 'leg executor of the inverse dynamics',
+    ParameterSpec('executor', 'auto', 'leg executor of the inverse dynamics; auto: the '
+                  'fastest of serial, fused and pool by a short timed trial at start-up',
                   choices=dynamics.LEG_EXECUTORS),
     ParameterSpec('acceleration_source', 'feedback', 'feedback: integrate '
                   f'{interface.ACCEL_COMMAND} into the pose and twist reference; reference: '
@@ -73,14 +75,17 @@ class DynamicsControlNode(Node):
         elif len(position) != 3:
             raise ParameterError("parameter 'initial_position': 3 values expected")
         self.initial_position = np.asarray(position, dtype=float)
-        self.executor_name = values['executor']
-        inverse_dynamics = dynamics.VirtualCutInverseDynamics(
-            self.platform, executor=dynamics.make_leg_executor(self.executor_name,
-                                                               self.platform))
-        self.controller = ResolvedAccelerationController(
-            self.platform, config.gains, config.period, inverse_dynamics=inverse_dynamics,
-            evaluate_dynamics_at=config.evaluate_dynamics_at,
-            velocity_cutoff_frequency=config.velocity_cutoff_frequency)
+        # A pool's workers come from multiprocessing's forkserver, a fresh single-threaded
+        # process (fork + exec), never forked from this one with its DDS threads.
+        self.controller = build_dynamic_controller(self.platform, config, values['executor'])
+        executor = self.controller.inverse_dynamics.executor
+        self.executor_name = getattr(executor, 'name', values['executor'])
+        selection = getattr(executor, 'selection', None)
+        if selection:
+            trial = ', '.join(f'{name} {median:.0f} us' for name, median
+                              in selection['trial_median_us'].items())
+            self.get_logger().info(f'executor auto: {self.executor_name} (trial medians: '
+                                   f'{trial})')
         self.integrator = ReferenceIntegrator(
             ReferenceIntegratorConfig(config.period, values['anchor_frequency']),
             self.initial_position)

@@ -11,6 +11,7 @@ import threading
 import time
 
 from parallel_platform.model import default_config_dir
+from parallel_platform.nodes.runtime import RT_PRIORITY_VARIABLE
 
 #: The graph, in start order: (node name, module, needs the design file).
 NODES = (
@@ -21,6 +22,8 @@ NODES = (
     ('driving_simulator', 'parallel_platform.nodes.driving_simulator_node'),
     ('rerun_logger', 'parallel_platform.nodes.rerun_logger_node'),
 )
+#: The nodes of the control loop (real-time scheduling with --rt-priority).
+LOOP_NODES = ('platform_simulator', 'motor_driver', 'dynamics_control', 'acceleration_feedback')
 #: Default DDS domain of a bringup (its own, away from the default 0).
 DEFAULT_DOMAIN_ID = 42
 #: Profile time at which the reference starts moving in lockstep: the accelerometer tare
@@ -61,6 +64,10 @@ def parser():
                         'acceleration (per IMU stamp) here')
     result.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})')
+    result.add_argument('--rt-priority', type=int, default=0,
+                        help='run the control loop\'s nodes (simulator, driver, controller, '
+                        'feedback) under SCHED_FIFO at this priority (1-99; 0: off, default); '
+                        'needs the privilege, and is what a real platform computer does')
     result.add_argument('--log-dir', default='', help='write each node\'s output here')
     result.add_argument('--timeout', type=float, default=600.0,
                         help='wall-clock bound on the whole run [s]')
@@ -116,8 +123,9 @@ def node_arguments(name, arguments):
 class Graph:
     """The child processes; stopped in reverse order, each within a bounded time."""
 
-    def __init__(self, environment, log_dir=None):
+    def __init__(self, environment, log_dir=None, rt_priority=0):
         self.environment = environment
+        self.rt_priority = rt_priority
         self.log_dir = Path(log_dir) if log_dir else None
         self.processes = {}
         self.logs = {}
@@ -134,6 +142,8 @@ class Graph:
         if name == 'rerun_logger':
             # Rerun's usage analytics would be the one address off loopback: off on "CI".
             environment['CI'] = '1'
+        if self.rt_priority and name in LOOP_NODES:
+            environment[RT_PRIORITY_VARIABLE] = str(self.rt_priority)
         self.processes[name] = subprocess.Popen(
             [sys.executable, '-m', module, *arguments], env=environment,
             stdout=output, stderr=subprocess.STDOUT if self.log_dir else None,
@@ -214,7 +224,7 @@ def run(arguments):
     spinner = threading.Thread(target=spin, daemon=True)
     spinner.start()
 
-    graph = Graph(environment, arguments.log_dir or None)
+    graph = Graph(environment, arguments.log_dir or None, arguments.rt_priority)
     cpu_start = {}
     codes = {}
     try:

@@ -152,7 +152,7 @@ class DynamicsControlNode(Node):
             if is_stale(0.0, age, self.guard_config.joint_state_max_age):
                 self.stale_joint_states += 1
                 raise conversions.MessageRejected(f'joint state {age * 1e3:.1f} ms old')
-            if is_from_future(age, 0.0, self.guard_config.future_tolerance):
+            if is_from_future(0.0, age, self.guard_config.future_tolerance):
                 raise conversions.MessageRejected(f'joint state {-age * 1e3:.1f} ms ahead')
         if self.last_cycle_stamp is not None and stamp <= self.last_cycle_stamp:
             return      # a repeat of an answered sample (lockstep republishes while waiting)

@@ -248,29 +248,33 @@ class PlatformSimulatorNode(Node):
         sim_start = self.simulator.time
         self.wall_origin_ns = time.time_ns() - int(round(sim_start * 1e9))
         previous_stamp = None
-        while not stop.is_set():
-            period_start = time.monotonic()
+
+        def wait_until(due):
+            """Serve the subscriptions until ``due`` (steady clock) and return the lateness."""
+            while not stop.is_set():
+                remaining = due - time.monotonic()
+                if remaining <= 0.0:
+                    break
+                executor.spin_once(timeout_sec=remaining)
             executor.spin_once(timeout_sec=0.0)
+            return time.monotonic() - due
+
+        while not stop.is_set():
+            lag = wait_until(origin + (self.simulator.time - sim_start))
+            if lag > 10 * self.period:
+                # Far behind the wall clock: restart the schedule rather than race.
+                self.slips += 1
+                origin += lag
+                self.wall_origin_ns += int(lag * 1e9)
+            period_start = time.monotonic()
             self._apply_pending()
             if previous_stamp is not None and self.applied_stamp != previous_stamp:
                 self.statistics.miss()
-            stamp = self._publish_sample()
-            previous_stamp = stamp
+            previous_stamp = stamp = self._publish_sample()
             execution = 0.0
-            for _ in range(self.substeps):
-                due = origin + (self.simulator.time - sim_start)
-                while not stop.is_set():
-                    remaining = due - time.monotonic()
-                    if remaining <= 0.0:
-                        break
-                    executor.spin_once(timeout_sec=remaining)
-                executor.spin_once(timeout_sec=0.0)
-                lag = time.monotonic() - due
-                if lag > 10 * self.period:
-                    # Far behind the wall clock: restart the schedule rather than race.
-                    self.slips += 1
-                    origin += lag
-                    self.wall_origin_ns += int(lag * 1e9)
+            for substep in range(self.substeps):
+                if substep:
+                    wait_until(origin + (self.simulator.time - sim_start))
                 tic = time.monotonic()
                 self._apply_pending()
                 self.simulator.step()

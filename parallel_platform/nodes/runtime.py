@@ -1,6 +1,7 @@
 """What every node shares: parameters with descriptors, rate-limited rejections, the spin."""
 
 from dataclasses import dataclass
+import os
 import signal
 import sys
 import threading
@@ -202,6 +203,30 @@ class _Stop:
             signal.signal(number, lambda *_: self.event.set())
 
 
+#: Environment variable with a SCHED_FIFO priority (1-99) for a node's process, set by
+#: ``platform_bringup --rt-priority`` for the nodes of the control loop.
+RT_PRIORITY_VARIABLE = 'PARALLEL_PLATFORM_RT_PRIORITY'
+
+
+def _real_time_scheduling(name):
+    """Run this process under SCHED_FIFO when asked to, before rclpy starts its threads.
+
+    Set before ``rclpy.init`` so that the DDS threads inherit the policy; a
+    refusal (no privilege) is reported and the node runs on normally.
+    """
+    text = os.environ.get(RT_PRIORITY_VARIABLE, '')
+    if not text:
+        return
+    try:
+        priority = int(text)
+        if not 1 <= priority <= 99:
+            raise ValueError(text)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (ValueError, OSError) as error:
+        print(f'{name}: {RT_PRIORITY_VARIABLE}={text!r} not applied ({error}); running with the '
+              'default scheduler', file=sys.stderr)
+
+
 def run_node(node_class, args=None, executor_kind='events'):
     """Create, spin and tear down one node; the ``main`` of every console script.
 
@@ -217,6 +242,7 @@ def run_node(node_class, args=None, executor_kind='events'):
         reason is printed on stderr).
     """
     argv = sys.argv if args is None else args
+    _real_time_scheduling(node_class.__name__)
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as error:

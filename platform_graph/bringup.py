@@ -249,8 +249,10 @@ def run(arguments):
             if deferred:
                 graph.start(*deferred, node_arguments(deferred[0], arguments))
                 _wait(lambda: bool(monitor.snapshot()[0]), 60.0, graph, 'the first reference')
+        rss_start = {}
         for name, process in graph.processes.items():
             cpu_start[name] = summary.cpu_seconds(process.pid)
+            rss_start[name] = summary.resident_mb(process.pid)
         wall_start = time.monotonic()
         profile_start = (int(LOCKSTEP_PROFILE_START * 1e9) if lockstep
                          else monitor.now_ns() + int(0.5e9))
@@ -272,6 +274,9 @@ def run(arguments):
         wall = time.monotonic() - wall_start
         cpu = {name: (summary.cpu_seconds(process.pid) - cpu_start[name]) / wall
                for name, process in graph.processes.items() if process.poll() is None}
+        rss = {name: {'start': rss_start[name], 'end': summary.resident_mb(process.pid)}
+               for name, process in graph.processes.items()
+               if process.poll() is None and name in rss_start}
         time.sleep(0.3)       # the last samples in flight
         reference, measured = monitor.snapshot()
         errors = summary.rms_errors(reference, measured, period, bandwidth, windows)
@@ -301,6 +306,7 @@ def run(arguments):
             'rms_error_feedback': errors.get('on', float('nan')),
             'rms_error_off': errors.get('off', float('nan')),
             'cpu_cores': cpu,
+            'resident_mb': rss,
         }
         if 'on' in errors and 'off' in errors:
             result['rms_ratio'] = errors['off'] / errors['on']

@@ -99,3 +99,15 @@ def cpu_seconds(pid):
     with open(f'/proc/{pid}/stat', encoding='ascii') as stream:
         fields = stream.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def resident_mb(pid):
+    """Resident memory of a process now [MiB] (Linux ``/proc``), NaN when unreadable."""
+    try:
+        with open(f'/proc/{pid}/status', encoding='ascii') as stream:
+            for line in stream:
+                if line.startswith('VmRSS:'):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float('nan')

@@ -34,3 +34,12 @@ driving_simulator:
     rate_hz: 1000.0
     profile: seed_steps
     start_time_s: 1.0
+    source: profile             # profile | scenario | udp | vehicle_imu (the last 3: washout)
+    scenario: brake             # source scenario: a name in config/scenarios/ or a .yaml/.csv file
+    telemetry: beamng           # source udp: f1 | outsim | beamng
+    telemetry_address: 127.0.0.1  # loopback only unless telemetry_allow_non_loopback
+    telemetry_port: -1          # -1: the decoder's port (f1 20777, beamng 4444, outsim 4123)
+    telemetry_fade_time_s: 0.5  # a stream that starts or stops fades over this time
+    telemetry_replay_file: ''   # a pcap of the game's stream, played in the node's time
+    vehicle_imu_topic: /vehicle/imu
+    cueing_preset: road_car     # config/cueing.yaml (cueing_file: another file)

@@ -42,10 +42,17 @@ def parser():
     result.add_argument('--mode', choices=('realtime', 'lockstep'), default='realtime',
                         help='realtime: wall clock, nobody waits (default); lockstep: the '
                         'simulator owns /clock and waits for each period\'s torque')
-    result.add_argument('--profile', default='seed_steps',
-                        choices=('none', 'hold', 'seed_steps', 'sine'),
-                        help='reference profile of driving_simulator_node; none: start no '
+    result.add_argument('--profile', default='seed_steps', type=_profile,
+                        help='what driving_simulator_node plays: a built-in profile (hold, '
+                        'seed_steps, sine); scenario:<name or file> (config/scenarios/: '
+                        'accelerate, brake, lane_change, slalom, kerb_strike), udp:<decoder> '
+                        '(game telemetry: f1, outsim, beamng) or vehicle_imu:<topic> '
+                        '(sensor_msgs/Imu), these three through the washout; none: start no '
                         'reference publisher (another node drives)')
+    result.add_argument('--driving-param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='another parameter of driving_simulator_node, e.g. '
+                        'cueing_preset:=race_car, telemetry_port:=0, '
+                        'telemetry_replay_file:=game.pcap (repeatable)')
     result.add_argument('--duration', type=float, default=10.0,
                         help='seconds per phase (sim time in lockstep, wall time in realtime)')
     result.add_argument('--feedback', choices=('on', 'off', 'both'), default='both',
@@ -104,7 +111,7 @@ def node_arguments(name, arguments):
         if arguments.design_file:
             overrides['design_file'] = arguments.design_file
     elif name == 'driving_simulator':
-        overrides['profile'] = arguments.profile
+        overrides.update(_source_overrides(arguments.profile))
         overrides['start_time_s'] = LOCKSTEP_PROFILE_START if lockstep else 0.5
     elif name == 'rerun_logger':
         if arguments.rrd:
@@ -117,7 +124,33 @@ def node_arguments(name, arguments):
     for key, value in overrides.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)
         result += ['-p', f'{key}:={text}']
+    if name == 'driving_simulator':
+        for item in arguments.driving_param:
+            result += ['-p', item]
     return result
+
+
+#: ``--profile`` forms: the built-in profiles, and source prefixes with their parameter.
+PROFILE_CHOICES = ('none', 'hold', 'seed_steps', 'sine')
+SOURCE_PREFIXES = {'scenario': 'scenario', 'udp': 'telemetry', 'vehicle_imu': 'vehicle_imu_topic'}
+
+
+def _profile(text):
+    """Check a ``--profile`` value: a built-in profile or ``<source>:<what>``."""
+    kind, _, what = text.partition(':')
+    if text in PROFILE_CHOICES or (kind in SOURCE_PREFIXES and what):
+        return text
+    raise argparse.ArgumentTypeError(
+        f'{text!r}: expected one of {", ".join(PROFILE_CHOICES)} or scenario:<name or file>, '
+        'udp:<decoder>, vehicle_imu:<topic>')
+
+
+def _source_overrides(profile):
+    """The driving simulator's source parameters for a ``--profile`` value."""
+    kind, _, what = profile.partition(':')
+    if kind in SOURCE_PREFIXES:
+        return {'source': kind, SOURCE_PREFIXES[kind]: what}
+    return {'source': 'profile', 'profile': profile}
 
 
 class Graph:
@@ -307,6 +340,8 @@ def run(arguments):
             'rms_error_off': errors.get('off', float('nan')),
             'cpu_cores': cpu,
             'resident_mb': rss,
+            # driving_simulator's source: kind, packets accepted and dropped, live, washout.
+            'source': dict((monitor.diagnostic('driving_simulator: source') or (0, '', {}))[2]),
         }
         if 'on' in errors and 'off' in errors:
             result['rms_ratio'] = errors['off'] / errors['on']

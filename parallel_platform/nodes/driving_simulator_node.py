@@ -1,30 +1,67 @@
-"""The reference publisher: a driving-simulator stand-in with built-in profiles."""
+"""The reference publisher: a built-in profile, or vehicle motion through the washout."""
 
-import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
 
-from parallel_platform.driving.profiles import make_profile, PROFILES
+from parallel_platform.driving.cueing import VehicleMotion
+from parallel_platform.driving.profiles import PROFILES
+from parallel_platform.driving.sources import (make_source, SourceError, SourceSettings,
+                                               SOURCES, TELEMETRY_DECODERS)
 from parallel_platform.model import default_config_dir, load_platform
 from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, ParameterSpec, run_node,
-                                             sim_time_parameter)
+from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, OK,
+                                             ParameterError, ParameterSpec, Rejections,
+                                             run_node, sim_time_parameter, WARN)
 
 PARAMETERS = (
     ParameterSpec('rate_hz', 1000.0, 'reference samples per second, the control rate [Hz]',
                   bounds=(1.0, 2000.0)),
-    ParameterSpec('profile', 'seed_steps', 'built-in reference profile', choices=PROFILES),
-    ParameterSpec('start_time_s', 1.0, 'the profile starts this long after the first clock '
+    ParameterSpec('source', 'profile', 'where the references come from: profile (built-in), '
+                  'scenario (file through the washout), udp (game telemetry through the '
+                  'washout), vehicle_imu (sensor_msgs/Imu topic through the washout)',
+                  choices=SOURCES),
+    ParameterSpec('profile', 'seed_steps', 'source profile: built-in reference profile',
+                  choices=PROFILES),
+    ParameterSpec('start_time_s', 1.0, 'the source starts this long after the first clock '
                   'tick (lockstep: sim time 0); before it, the start pose at rest [s]',
                   bounds=(0.0, 3600.0)),
     ParameterSpec('sine_amplitude', [0.0, 0.0, 0.05, 0.0, 0.0, 0.0], 'sine profile: '
                   'amplitude per axis [m, m, m, rad, rad, rad]', bounds=(-0.3, 0.3), length=6),
     ParameterSpec('sine_frequency_hz', 0.5, 'sine profile: frequency [Hz]',
                   bounds=(0.01, 20.0)),
-    ParameterSpec('platform_file', '', 'platform YAML (its home pose centres the profiles); '
+    ParameterSpec('scenario', 'brake', 'source scenario: a built-in scenario name '
+                  '(config/scenarios/) or a scenario file (.yaml, .csv); vehicle frame'),
+    ParameterSpec('telemetry', 'beamng', 'source udp: game telemetry decoder',
+                  choices=TELEMETRY_DECODERS),
+    ParameterSpec('telemetry_address', '127.0.0.1', 'source udp: address to listen on '
+                  '(loopback unless telemetry_allow_non_loopback)'),
+    ParameterSpec('telemetry_port', -1, 'source udp: UDP port; -1 the decoder\'s default '
+                  '(f1 20777, beamng 4444, outsim 4123), 0 any free port; with a replay file: '
+                  'the capture\'s destination port played (0: every port)',
+                  bounds=(-1, 65535)),
+    ParameterSpec('telemetry_fade_time_s', 0.5, 'sources udp and vehicle_imu: a stream that '
+                  'starts or stops fades in or out over this time [s]', bounds=(0.01, 10.0)),
+    ParameterSpec('telemetry_stale_after_s', 0.2, 'sources udp and vehicle_imu: without a '
+                  'valid sample for this long the stream counts as stopped [s]',
+                  bounds=(0.005, 10.0)),
+    ParameterSpec('telemetry_allow_non_loopback', False, 'source udp: allow a non-loopback '
+                  'telemetry_address (listening on a network interface)'),
+    ParameterSpec('telemetry_replay_file', '', 'source udp: play this pcap capture of the '
+                  'game\'s stream through a loopback socket in the node\'s time (deterministic '
+                  'in lockstep) instead of listening to a game; empty: live'),
+    ParameterSpec('vehicle_imu_topic', '/vehicle/imu', 'source vehicle_imu: sensor_msgs/Imu '
+                  'of the vehicle (linear_acceleration = specific force [m/s^2], '
+                  'angular_velocity [rad/s], vehicle frame x forward, y left, z up)'),
+    ParameterSpec('cueing_preset', 'road_car', 'washout preset of the cueing file'),
+    ParameterSpec('cueing_file', '', 'cueing YAML; empty: config/cueing.yaml'),
+    ParameterSpec('platform_file', '', 'platform YAML (its home pose centres the references); '
                   'empty: config/platform.yaml'),
 )
+#: The parameters that are source settings (the fields of SourceSettings).
+_SETTINGS = tuple(SourceSettings.__dataclass_fields__)
 
 
 class DrivingSimulatorNode(Node):
@@ -34,45 +71,66 @@ class DrivingSimulatorNode(Node):
     lockstep each ``/clock`` tick ``t_k`` publishes every sample up to
     ``t_k+1``, one period ahead, so that the consumers never wait for it; in
     real time a wall-clock timer publishes the sample of the current instant.
+    Either way the source (``parallel_platform.driving.sources``) is asked
+    exactly once per published sample, in order, so a washout steps once per
+    period. ``/diagnostics`` carries ``driving_simulator: source`` at 1 Hz:
+    the source, packets accepted and dropped, whether the stream is live.
     """
 
     def __init__(self):
         super().__init__('driving_simulator')
+        self.source = None
         self.parameters = values = declare_parameters(self, PARAMETERS)
         self.lockstep = sim_time_parameter(self)
         config_dir = default_config_dir()
         platform = load_platform(values['platform_file'] or config_dir / 'platform.yaml')
         rate = values['rate_hz']
         self.period_ns = int(round(1e9 / rate))
-        self.profile = make_profile(values['profile'], platform.home_position, rate,
-                                    np.asarray(values['sine_amplitude']),
-                                    values['sine_frequency_hz'])
+        settings = SourceSettings(**{name: values[name] for name in _SETTINGS})
+        try:
+            self.source = make_source(settings, platform, rate)
+        except SourceError as error:
+            spec = next(spec for spec in PARAMETERS if spec.name == error.setting)
+            raise ParameterError(f"parameter '{error.setting}': {error.reason.splitlines()[0]} "
+                                 f'(allowed: {spec.allowed()})') from error
         self.start_ns = int(round(values['start_time_s'] * 1e9))
         self.origin_ns = None
         self.next_stamp = 0
+        self.rejections = Rejections(self)
         qos = interface.CONTROL_QOS
         self.pose_publisher = self.create_publisher(PoseStamped, interface.REFERENCE_POSE, qos)
         self.twist_publisher = self.create_publisher(TwistStamped, interface.REFERENCE_TWIST,
                                                      qos)
         self.accel_publisher = self.create_publisher(AccelStamped, interface.REFERENCE_ACCEL,
                                                      qos)
+        self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
+                                                           interface.DIAGNOSTICS, 10)
+        if values['source'] == 'vehicle_imu':
+            # Best effort takes a bridge's reliable and sensor-data publishers alike.
+            self.create_subscription(Imu, values['vehicle_imu_topic'], self._on_vehicle_imu,
+                                     interface.SENSOR_QOS)
         if self.lockstep:
             self.create_subscription(Clock, '/clock', self._on_clock, 10)
         else:
             self.create_timer(1.0 / rate, self._on_timer)
-        self.get_logger().info(f'profile {values["profile"]} at {rate:g} Hz from '
-                               f't = {values["start_time_s"]:g} s')
+        self.create_timer(1.0, self._publish_diagnostics)
+        what = {'profile': f'profile {values["profile"]}',
+                'scenario': f'scenario {values["scenario"]}',
+                'udp': f'{values["telemetry"]} telemetry'
+                + (f' replayed from {values["telemetry_replay_file"]}'
+                   if values['telemetry_replay_file'] else ''),
+                'vehicle_imu': f'vehicle IMU on {values["vehicle_imu_topic"]}'}[values['source']]
+        if values['source'] != 'profile':
+            what += f' through the {values["cueing_preset"]} washout'
+        self.get_logger().info(f'{what} at {rate:g} Hz from t = {values["start_time_s"]:g} s')
 
-    def state(self, stamp):
-        """The reference for ``stamp`` [ns] (of the node's time line)."""
-        since = stamp - (self.origin_ns or 0) - self.start_ns
-        if since < 0:
-            return self.profile.start_state()
-        return self.profile.state(int(round(since / self.period_ns)))
+    def source_time(self, stamp):
+        """Seconds of the source's time line at ``stamp`` [ns] (negative before its start)."""
+        return (stamp - (self.origin_ns or 0) - self.start_ns) * 1e-9
 
     def publish(self, stamp):
-        """Publish the three references of one sample."""
-        desired = self.state(stamp)
+        """Ask the source for the sample of ``stamp`` [ns] (once) and publish its references."""
+        desired = self.source.reference(self.source_time(stamp))
         frame = interface.BASE_FRAME
         self.pose_publisher.publish(conversions.pose_msg(stamp, frame, desired.position,
                                                          desired.rotation))
@@ -92,6 +150,32 @@ class DrivingSimulatorNode(Node):
         if self.origin_ns is None:
             self.origin_ns = now
         self.publish(now)
+
+    def _on_vehicle_imu(self, message):
+        topic = self.parameters['vehicle_imu_topic']
+        try:
+            specific_force, angular_velocity = conversions.imu_vectors(message)
+        except conversions.MessageRejected as error:
+            self.source.motion.reject()
+            self.rejections.reject(topic, error)
+            return
+        now = self.get_clock().now().nanoseconds
+        if self.origin_ns is None:
+            return                      # before the first tick there is no time line yet
+        self.source.motion.update(VehicleMotion(specific_force, angular_velocity),
+                                  self.source_time(now))
+
+    def _publish_diagnostics(self):
+        now = self.get_clock().now().nanoseconds
+        ok, message, values = self.source.status(self.source_time(now))
+        values['rejected_messages'] = self.rejections.total()
+        self.diagnostics_publisher.publish(diagnostic_array(
+            now, [('driving_simulator: source', OK if ok else WARN, message, values)]))
+
+    def close(self):
+        """Close the source's sockets."""
+        if self.source is not None:
+            self.source.close()
 
 
 def main(args=None):

@@ -1005,17 +1005,26 @@ class MotorDrive:
             self._fault = fault
             self._fault_time = now
 
+    # A time from the caller's future means its clock stepped back: every later reading is
+    # refused as older than the last, so the last one must not count as fresh (it would hold
+    # the supervision on a frozen reading while the platform moves).
+
     def _joint_state_fresh(self, now):
         return (self._joint_time is not None
-                and now - self._joint_time <= self.limits.joint_state_timeout + TIME_EPSILON)
+                and -TIME_EPSILON <= now - self._joint_time
+                <= self.limits.joint_state_timeout + TIME_EPSILON)
 
     def _command_fresh(self, now):
         return (self._command_time is not None
-                and now - self._command_time <= self.limits.command_timeout + TIME_EPSILON)
+                and -TIME_EPSILON <= now - self._command_time
+                <= self.limits.command_timeout + TIME_EPSILON)
 
     def _stale_message(self, now):
         if self._joint_time is None:
             return 'no valid joint state received'
+        if now < self._joint_time - TIME_EPSILON:
+            return (f'the clock stepped back {1e3 * (self._joint_time - now):.1f} ms behind the '
+                    'last joint state')
         return (f'no valid joint state for {1e3 * (now - self._joint_time):.1f} ms (timeout '
                 f'{1e3 * self.limits.joint_state_timeout:g} ms)')
 

@@ -57,6 +57,8 @@ class MotorDriverNode(Node):
         self.enable_pending = values['enable_on_start']
         self.last_update = None
         self.last_command = None
+        self.joint_stamp = None        # newest accepted stamps [ns]
+        self.command_stamp = None
         self.brake = None
         self.output = None
         self.torque_publisher = self.create_publisher(JointState, interface.MOTOR_TORQUES,
@@ -85,15 +87,43 @@ class MotorDriverNode(Node):
 
     # -- inputs ------------------------------------------------------------------------------
 
+    def _check_stamp(self, message, what, newest):
+        """The message's stamp [ns] if it may be acted upon, None for a repeat of the newest.
+
+        A stamp from the future (more than two periods ahead of the node's clock, which
+        covers a sample that overtakes its ``/clock`` tick in lockstep) or older than the
+        newest accepted one (out of order, or a reading from the far past) is rejected:
+        stale or foreign data must not refresh a watchdog nor drive the motors.
+        """
+        stamp = conversions.stamp_ns(message.header.stamp)
+        now_ns = self.get_clock().now().nanoseconds
+        if stamp - now_ns > 2.0 * self.period * 1e9:
+            raise conversions.MessageRejected(
+                f'{what} stamped {(stamp - now_ns) * 1e-6:.1f} ms in the future')
+        if newest is not None and stamp <= newest:
+            if stamp == newest:
+                return None        # lockstep republishes a sample while it waits
+            raise conversions.MessageRejected(
+                f'{what} stamped {(newest - stamp) * 1e-6:.1f} ms before the newest one')
+        return stamp
+
     def _on_joint_state(self, message):
         angles = conversions.joint_vector(message, 'position', self.names)
         velocities = conversions.joint_vector(message, 'velocity', self.names)
+        stamp = self._check_stamp(message, 'joint state', self.joint_stamp)
+        if stamp is None:
+            return
         # Freshness is the stream's: the reading counts from when it arrived (node clock).
         if not self.drive.joint_state(angles, velocities, self._now()):
             raise conversions.MessageRejected('joint state refused by the drive')
+        self.joint_stamp = stamp
 
     def _on_command(self, message):
         torques = conversions.joint_vector(message, 'effort', self.names)
+        stamp = self._check_stamp(message, 'torque command', self.command_stamp)
+        if stamp is None:
+            return
+        self.command_stamp = stamp
         now = self._now()
         if not self.lockstep:
             self.command_latency.add((time.time_ns()

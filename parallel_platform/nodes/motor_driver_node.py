@@ -137,6 +137,8 @@ class MotorDriverNode(Node):
                 self.get_logger().info('enabled at the first valid command (enable_on_start)')
         self.last_command = now
         self._update(now, conversions.stamp_ns(message.header.stamp))
+        # The watch fires one period past the command timeout, counted from this command.
+        self.timer.reset()
 
     def _commands_absent(self, now):
         if self.last_command is None:
@@ -180,10 +182,11 @@ class MotorDriverNode(Node):
 
     def _publish(self, output, stamp):
         # While commands arrive they drive the updates (in lockstep too, so each period's
-        # torque answers that period's command) and the timer only watches, at half the
-        # watchdog timeout; without commands the timer updates once a period.
+        # torque answers that period's command) and the timer only watches: restarted by each
+        # command, it fires one period past the watchdog timeout (a watch at half the timeout
+        # reacted up to three periods late); without commands it updates once a period.
         period = (self.period if self._commands_absent(self._now())
-                  else 0.5 * self.limits.command_timeout)
+                  else self.limits.command_timeout + self.period)
         if abs(self.timer.timer_period_ns - period * 1e9) > 1.0:
             self.timer.timer_period_ns = int(round(period * 1e9))
         if output.brake != self.brake:

@@ -32,6 +32,7 @@ def _environment(domain_id):
 
 def _bringup(tmp_path, domain_id, *arguments):
     summary = tmp_path / 'summary.json'
+    rrd = tmp_path / 'run.rrd'
     record = tmp_path / 'record.npz'
     process = subprocess.run(
         [sys.executable, '-m', 'platform_graph.bringup', '--mode', 'lockstep',
@@ -42,18 +43,19 @@ def _bringup(tmp_path, domain_id, *arguments):
     logs = ''.join(f'--- {path.name}\n{path.read_text()[-3000:]}'
                    for path in sorted((tmp_path / 'logs').glob('*.log')))
     assert process.returncode == 0, process.stdout + process.stderr + logs
-    return json.loads(summary.read_text()), np.load(record), logs
+    return json.loads(summary.read_text()), np.load(record), logs, rrd
 
 
 @pytest.fixture(scope='module')
 def seed_steps(tmp_path_factory):
     """Seed steps, 2 s with the compensator on, then 2 s with it switched off at run time."""
-    return _bringup(tmp_path_factory.mktemp('seed_steps'), 51, '--profile', 'seed_steps',
-                    '--duration', '2', '--feedback', 'both')
+    folder = tmp_path_factory.mktemp('seed_steps')
+    return _bringup(folder, 51, '--profile', 'seed_steps', '--duration', '2', '--feedback',
+                    'both', '--rrd', str(folder / 'run.rrd'))
 
 
 def test_feedback_reduces_the_heave_error_at_least_five_times(seed_steps):
-    summary, _, _ = seed_steps
+    summary, _, _, _ = seed_steps
     assert summary['mode'] == 'lockstep'
     # Offline Figure 10 on the same design: 1.904 -> 0.116 m/s^2 (16.4x).
     assert summary['rms_error_feedback'] < 0.15, summary
@@ -67,7 +69,7 @@ def test_feedback_reduces_the_heave_error_at_least_five_times(seed_steps):
 def test_imu_through_ros_matches_the_offline_runner(seed_steps):
     """The same reference and design offline: what the graph measured differs by far less
     than the accelerometer noise (0.02 m/s^2 per sample)."""
-    _, record, _ = seed_steps
+    _, record, _, _ = seed_steps
     platform = load_default_platform()
     profile = make_profile('seed_steps', platform.home_position, 1000.0)
     count = 1900                      # the feedback-on phase: the profile's first 1.9 s
@@ -179,8 +181,8 @@ def test_an_outside_node_drives_the_platform_through_the_documented_topics(tmp_p
     try:
         # Compensator off: it trades pose for acceleration (its command integrates away from
         # the reference, pulled back at 0.5 rad/s), and this test is about the pose.
-        summary, record, logs = _bringup(tmp_path, 52, '--profile', 'none', '--duration', '2',
-                                         '--feedback', 'off')
+        summary, record, logs, _ = _bringup(tmp_path, 52, '--profile', 'none', '--duration',
+                                            '2', '--feedback', 'off')
     finally:
         driver.close()
     states = np.array(driver.states)
@@ -191,3 +193,23 @@ def test_an_outside_node_drives_the_platform_through_the_documented_topics(tmp_p
     np.testing.assert_allclose(late[:, 3], driver.home_z + 0.03, atol=1e-3)
     assert np.max(np.abs(late[:, 1:3])) < 1e-3
     assert summary['rms_error_off'] < 0.2, summary
+
+
+def test_the_bringup_recording_verifies_and_holds_the_documented_entities(seed_steps):
+    """``rerun rrd verify`` on the bringup's own recording, then its entity paths."""
+    import re
+    _, _, logs, rrd = seed_steps
+    rerun = Path(sys.executable).parent / 'rerun'
+    environment = dict(os.environ, CI='1')     # the CLI's usage analytics stay off
+    verified = subprocess.run([str(rerun), 'rrd', 'verify', str(rrd)], capture_output=True,
+                              text=True, timeout=120, env=environment)
+    assert verified.returncode == 0, verified.stdout + verified.stderr + logs
+    printed = subprocess.run([str(rerun), 'rrd', 'print', str(rrd)], capture_output=True,
+                             text=True, timeout=120, env=environment)
+    assert printed.returncode == 0, printed.stderr[-2000:]
+    paths = set(re.findall(r' - (/\S+) - data columns', printed.stdout))
+    expected = {'/world/platform/endplate', '/world/platform/base',
+                '/world/platform/leg_0/crank', '/world/platform/leg_5/rod',
+                '/plots/accel/heave/measured', '/plots/accel/heave/desired',
+                '/plots/accel/heave/reference'}
+    assert expected <= paths, sorted(expected - paths)

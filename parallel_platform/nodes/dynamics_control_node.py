@@ -7,6 +7,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
+import pinocchio as pin
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -228,6 +229,26 @@ class DynamicsControlNode(Node):
         (position, rotation), twist, acceleration = value
         return DesiredState(position, rotation, twist, acceleration)
 
+    def _well_inside(self, desired):
+        """A cheap test that spares the full guard (inverse kinematics, cond(S)) on most cycles.
+
+        Within 80 % of the design workspace box every check of `WorkspaceGuard` holds
+        (`test_kinematics` checks the whole box: cranks within 72 deg, cond(S) at most
+        9.0, against the guard's 74 deg and 20), so only references near or beyond its
+        edge, or not finite, go through the full clip (about 0.2-0.4 ms).
+        """
+        offset = desired.position - self.platform.home_position
+        if not (np.all(np.isfinite(offset)) and np.all(np.isfinite(desired.twist))
+                and np.all(np.isfinite(desired.acceleration))):
+            return False
+        if np.max(np.abs(offset)) > 0.8 * self.platform.workspace_translation:
+            return False
+        rotation = desired.rotation
+        if not np.all(np.isfinite(rotation)):
+            return False
+        return bool(np.max(np.abs(pin.rpy.matrixToRpy(rotation)))
+                    <= 0.8 * self.platform.workspace_rotation)
+
     def _cycle(self, stamp, angles, value, on_time):
         tic = time.perf_counter()
         self.last_cycle_stamp = stamp
@@ -237,7 +258,10 @@ class DynamicsControlNode(Node):
             self.controller.reset(angles, self.initial_position, np.eye(3))
             self.started = True
         desired = self._desired(value)
-        guarded_desired, clipped, reason = self.guard.clip_reference(desired)
+        if self._well_inside(desired):
+            guarded_desired, clipped, reason = desired, False, ''
+        else:
+            guarded_desired, clipped, reason = self.guard.clip_reference(desired)
         if guarded_desired is None:
             # Not a pose at all: hold the last good reference at rest.
             self.rejected_references += 1

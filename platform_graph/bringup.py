@@ -271,7 +271,7 @@ def run(arguments):
                 continue
             extra = []
             if name == 'platform_simulator' and lockstep:
-                extra = ['-p', f'clock_subscribers:={len(nodes)}']
+                extra = _lockstep_gates([other for other, _ in nodes])
             graph.start(name, module, node_arguments(name, arguments) + extra)
         _wait(lambda: monitor.diagnostic('acceleration_feedback: compensator') is not None,
               120.0, graph, 'the graph to come up')
@@ -357,6 +357,23 @@ def run(arguments):
         bad = {name: code for name, code in codes.items() if code not in (0, None)}
         if bad:
             raise RuntimeError(f'nodes exited with {bad}')
+
+
+def _lockstep_gates(names):
+    """The simulator's start gates: every node has subscribed, i.e. finished its start-up.
+
+    Each node subscribes to its inputs at the end of its construction (the controller
+    after its executor trial, which can take seconds), so subscription counts say
+    when the graph is ready; ``/clock`` counts one per node on sim time, the monitor's
+    and the reference publisher's own.
+    """
+    on_clock = [name for name in names if name != 'platform_simulator']
+    clock = len(on_clock) + 1 + int('driving_simulator' in names)
+    joint_states = sum(name in names for name in ('dynamics_control', 'motor_driver',
+                                                  'rerun_logger'))
+    imu = sum(name in names for name in ('acceleration_feedback', 'rerun_logger'))
+    return ['-p', f'clock_subscribers:={clock}', '-p', f'joint_state_subscribers:={joint_states}',
+            '-p', f'imu_subscribers:={imu}']
 
 
 def _enable(monitor, graph):

@@ -44,6 +44,7 @@ def test_joint_vector_orders_by_name_and_rejects_bad_arrays():
     bad = [conversions.joint_state_msg(0, NAMES, position=np.arange(5.0)),
            conversions.joint_state_msg(0, NAMES, position=[0, 0, float('nan'), 0, 0, 0]),
            conversions.joint_state_msg(0, NAMES, position=[0, 0, float('inf'), 0, 0, 0]),
+           conversions.joint_state_msg(0, NAMES, position=[0, 0, -1e308, 0, 0, 0]),
            conversions.joint_state_msg(0, list(NAMES[:5]) + ['elbow'], position=np.zeros(6)),
            conversions.joint_state_msg(0, NAMES[:5], position=np.zeros(5))]
     for message in bad:

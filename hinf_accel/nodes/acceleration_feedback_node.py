@@ -104,6 +104,7 @@ class AccelerationFeedbackNode(Node):
         self.published = 0
         self.last_imu_wall = None
         self.stale_count = 0
+        self.held_references = 0
         self.last_command_stamp = None
 
         self.command_publisher = self.create_publisher(AccelStamped, interface.ACCEL_COMMAND,
@@ -216,6 +217,11 @@ class AccelerationFeedbackNode(Node):
         parts = (self.reference_pose, self.reference_twist, self.reference_accel)
         if self.lockstep:
             values = [buffer.get(stamp) for buffer in parts]
+            if any(value is None for value in values) and all(
+                    (buffer.newest_stamp() or -1) > stamp for buffer in parts):
+                # This period's sample was rejected (a newer one is in): the last good one.
+                values = [buffer.at_or_before(stamp) for buffer in parts]
+                self.held_references += 1
         else:
             values = [buffer.at_or_before(stamp) for buffer in parts]
             values = [value if value is not None or buffer.latest() is None
@@ -289,6 +295,7 @@ class AccelerationFeedbackNode(Node):
                   'blend': float(blend), 'tared': self.tare_done,
                   'accelerometer_offset': np.round(self.measurement.offset, 5).tolist(),
                   'commands': self.published, 'stale_imu_periods': self.stale_count,
+                  'held_references': self.held_references,
                   'rejected_messages': self.rejections.total(),
                   'design_created': self.design.created}
         level = WARN if self.stale_count or not self.tare_done else OK

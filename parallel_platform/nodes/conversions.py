@@ -27,10 +27,17 @@ def time_msg(nanoseconds):
     return Time(sec=nanoseconds // NANOSECONDS, nanosec=nanoseconds % NANOSECONDS)
 
 
+#: Largest magnitude any field of a message may have (SI units: m, rad, N m, m/s^2, ...);
+#: finite but absurd values would overflow the filters downstream.
+MAGNITUDE_LIMIT = 1e6
+
+
 def _finite(values, what):
     array = np.asarray(values, dtype=float)
     if not np.all(np.isfinite(array)):
         raise MessageRejected(f'{what} is not finite')
+    if array.size and np.max(np.abs(array)) > MAGNITUDE_LIMIT:
+        raise MessageRejected(f'{what} exceeds {MAGNITUDE_LIMIT:g} in magnitude')
     return array
 
 

@@ -32,8 +32,13 @@ PARAMETERS = (
     ParameterSpec('lockstep_timeout_s', 2.0, 'lockstep: wall time to wait for a period\'s '
                   'torque before advancing with the last one (counted as a miss) [s]',
                   bounds=(0.01, 600.0)),
-    ParameterSpec('clock_subscribers', 0, 'lockstep: do not start before this many nodes '
-                  'listen to /clock (the whole graph is up) [-]', bounds=(0, 100)),
+    ParameterSpec('clock_subscribers', 0, 'lockstep: do not start before /clock has this many '
+                  'subscriptions [-]', bounds=(0, 100)),
+    ParameterSpec('joint_state_subscribers', 0, 'lockstep: nor before the joint states have '
+                  'this many (a node subscribes once its start-up is over) [-]',
+                  bounds=(0, 100)),
+    ParameterSpec('imu_subscribers', 0, 'lockstep: nor before the IMU has this many [-]',
+                  bounds=(0, 100)),
     ParameterSpec('true_state_decimation', 10, 'publish the true endplate state every N '
                   'periods', bounds=(1, 10000)),
 )
@@ -205,14 +210,18 @@ class PlatformSimulatorNode(Node):
 
     def _spin_lockstep(self, executor, stop):
         timeout = self.parameters['lockstep_timeout_s']
-        expected = self.parameters['clock_subscribers']
+        gates = [(self.clock_publisher, self.parameters['clock_subscribers']),
+                 (self.joint_publisher, self.parameters['joint_state_subscribers']),
+                 (self.imu_publisher, self.parameters['imu_subscribers'])]
         waited = time.monotonic()
-        while not stop.is_set() and self.clock_publisher.get_subscription_count() < expected:
+        while not stop.is_set() and any(publisher.get_subscription_count() < expected
+                                        for publisher, expected in gates):
             executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() - waited > 60.0:
+            if time.monotonic() - waited > 120.0:
                 self.get_logger().warning(
-                    f'{self.clock_publisher.get_subscription_count()} of {expected} /clock '
-                    'subscribers after 60 s; starting anyway')
+                    'the graph is not up after 120 s (' + ', '.join(
+                        f'{publisher.topic_name} {publisher.get_subscription_count()} of '
+                        f'{expected}' for publisher, expected in gates) + '); starting anyway')
                 break
         diagnostics_every = int(round(1.0 / self.period))
         while not stop.is_set():

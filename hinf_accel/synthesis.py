@@ -12,10 +12,8 @@ the 2-DOF structure in the loop, ``K`` above stands for the whole feedback
 path ``K F``; synthesis and verification both use it.
 """
 
-import contextlib
 import dataclasses
 import multiprocessing
-import os
 import sys
 
 import control
@@ -23,6 +21,7 @@ import numpy as np
 from scipy import linalg, optimize
 
 from hinf_accel.frequency import log_grid, response
+from parallel_platform.processes import single_threaded_children
 
 #: Default size of the regularising epsilon channels (see `generalized_plant`).
 DEFAULT_EPSILON = 1e-3
@@ -335,35 +334,6 @@ def _hinfsyn_worker(a, b, c, d, nmeas, ncon, tolerance, connection):
         connection.send(('error', f'{type(error).__name__}: {error}'))
     finally:
         connection.close()
-
-
-#: Thread-count variables of the BLAS / OpenMP runtimes numpy, scipy and slycot load.
-_THREAD_VARIABLES = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
-
-
-@contextlib.contextmanager
-def single_threaded_children():
-    """Start child processes inside this block with one BLAS thread each.
-
-    A child (and the forkserver, if this starts it) reads these variables
-    when it loads its BLAS; the parent's own BLAS is unaffected, and a
-    variable the user has set is kept.  Multi-threaded OpenBLAS busy-waits:
-    with other processes on the cores (parallel experiments, a second
-    solver) a 0.5 s ``hinfsyn`` call was measured at 10 to 25 s, enough to
-    reach the solver time bound.  The problems here (tens of states) gain
-    nothing from threads.
-    """
-    saved = {name: os.environ.get(name) for name in _THREAD_VARIABLES}
-    for name in _THREAD_VARIABLES:
-        os.environ.setdefault(name, '1')
-    try:
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
 
 
 def _default_start_method():

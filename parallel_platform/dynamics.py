@@ -14,6 +14,7 @@ import numpy as np
 
 from parallel_platform.kinematics import PlatformKinematics, solve
 from parallel_platform.leg_chain import LegChain
+from parallel_platform.processes import single_threaded_children
 
 ENDPLATE_LEG = 0
 
@@ -132,8 +133,9 @@ class ProcessPoolLegExecutor:
         context = multiprocessing.get_context(start_method)
         processes = processes or min(len(platform.legs), multiprocessing.cpu_count())
         self.leg_count = len(platform.legs)
-        self.pool = context.Pool(processes, initializer=_worker_initialise,
-                                 initargs=(platform,))
+        with single_threaded_children():
+            self.pool = context.Pool(processes, initializer=_worker_initialise,
+                                     initargs=(platform,))
 
     def map(self, position, rotation, twist, acceleration):
         """Return the six :class:`LegStepResult` for one cycle."""

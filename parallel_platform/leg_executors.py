@@ -16,6 +16,7 @@ import pinocchio as pin
 from parallel_platform.dynamics import build_leg_chains, InverseDynamicsResult
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics, solve, TWO_PI
 from parallel_platform.leg_chain import LegStepResult, UNIVERSAL_JOINT_LIMIT
+from parallel_platform.processes import single_threaded_children
 
 LEG_NQ = 7
 LEG_NV = 6
@@ -593,7 +594,8 @@ class _Worker:
             target=_worker_main, name=f'leg_worker_{"_".join(map(str, self.leg_indices))}',
             args=(self.platform, self.leg_indices, self.memory.name, reader, self.policy),
             daemon=True)
-        self.process.start()
+        with single_threaded_children():
+            self.process.start()
         reader.close()
         self.wake_writer = writer
         self.poller = select.poll()

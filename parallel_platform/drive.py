@@ -9,7 +9,7 @@ import numpy as np
 import yaml
 
 from parallel_platform.config_fields import FieldReader
-from parallel_platform.dynamics import VirtualCutInverseDynamics
+from parallel_platform.dynamics import make_leg_executor, VirtualCutInverseDynamics
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics, solve
 from parallel_platform.model import ConfigError, default_config_dir, load_default_platform
 
@@ -438,7 +438,9 @@ class MotorDrive:
         self.limits = limits = limits or load_default_drive_limits(platform)
         self.period = period
         self.kinematics = PlatformKinematics(platform)
-        self.dynamics = VirtualCutInverseDynamics(platform)
+        self.dynamics = VirtualCutInverseDynamics(platform, make_leg_executor('fused', platform))
+        #: Leave the holding-torque refresh to `maintain` (called after the output is sent).
+        self.deferred_maintenance = False
         self._guess = (platform.home_position.copy(), np.eye(3))
         try:
             self.park_position, self.park_rotation, _, _ = self.kinematics.forward_kinematics(
@@ -827,12 +829,8 @@ class MotorDrive:
             return self._begin_stop(
                 now, 'command_timeout', f'no valid torque command for {1e3 * age:.1f} ms '
                 f'(timeout {1e3 * limits.command_timeout:g} ms)', lower=True)
-        if (self._holding_time is None
-                or now - self._holding_time >= limits.holding_update_period):
-            if self._refresh_holding(now, angles) is None:
-                return self._brake_now(now, 'forward_kinematics',
-                                       'forward kinematics fails on the measured angles '
-                                       '(inconsistent joint reading)')
+        if not self.deferred_maintenance and self.maintain(now):
+            return
         self._brake = now - self._enabled_at < limits.brake_release_time
         self._target = self._command
 
@@ -1053,6 +1051,30 @@ class MotorDrive:
                 return None
         self._guess = (position, rotation)
         return position, rotation, jacobian
+
+    def maintain(self, now):
+        """While enabled: refresh the holding torque when due (forward kinematics on the reading).
+
+        Part of `update` unless ``deferred_maintenance`` is set; a node sets it and calls
+        this after it has sent the period's output, so that the refresh (about 0.3 ms every
+        ``holding_update_period``) never delays a torque. A reading no pose explains brakes
+        (the next `update` sends it).
+
+        Returns
+        -------
+        bool
+            True if it braked.
+        """
+        if self._state is not DriveState.ENABLED or self._angles is None:
+            return False
+        if (self._holding_time is None
+                or now - self._holding_time >= self.limits.holding_update_period):
+            if self._refresh_holding(now, self._angles) is None:
+                self._brake_now(now, 'forward_kinematics',
+                                'forward kinematics fails on the measured angles '
+                                '(inconsistent joint reading)')
+                return True
+        return False
 
     def _refresh_holding(self, now, angles, pose=None):
         """Gravity torque at ``angles`` into the holding torque; None if FK fails."""

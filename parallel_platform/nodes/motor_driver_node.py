@@ -51,6 +51,7 @@ class MotorDriverNode(Node):
                                         self.platform)
         self.period = 1.0 / values['rate_hz']
         self.drive = MotorDrive(self.platform, self.limits, self.period)
+        self.drive.deferred_maintenance = True     # after the output is sent: see _update
         self.names = interface.ACTUATOR_JOINT_NAMES
         self.rejections = Rejections(self)
         self.command_latency = SampleWindow()
@@ -179,6 +180,7 @@ class MotorDriverNode(Node):
     def _update(self, now, stamp):
         self.last_update = now
         self._publish(self.drive.update(now), stamp)
+        self.drive.maintain(now)
 
     def _publish(self, output, stamp):
         # While commands arrive they drive the updates (in lockstep too, so each period's

@@ -179,6 +179,7 @@ class Graph:
             environment[RT_PRIORITY_VARIABLE] = str(self.rt_priority)
         self.processes[name] = subprocess.Popen(
             [sys.executable, '-m', module, *arguments], env=environment,
+            preexec_fn=_die_with_parent,
             stdout=output, stderr=subprocess.STDOUT if self.log_dir else None,
             start_new_session=True)
 
@@ -209,6 +210,22 @@ class Graph:
             if output is not subprocess.DEVNULL:
                 output.close()
         return codes
+
+
+def _die_with_parent():
+    """In the child: SIGTERM when the bringup dies, however it dies (Linux PR_SET_PDEATHSIG)."""
+    import ctypes
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def _terminate_on_sigterm():
+    """A SIGTERM to the bringup stops the graph as an interrupt does (through ``finally``)."""
+    def handler(number, frame):
+        raise KeyboardInterrupt(f'signal {number}')
+    signal.signal(signal.SIGTERM, handler)
 
 
 def _wait(condition, timeout, graph, what):
@@ -427,6 +444,7 @@ def format_summary(result):
 def main(argv=None):
     """Console script ``platform_bringup``."""
     arguments = parser().parse_args(argv)
+    _terminate_on_sigterm()
     if arguments.duration <= 0.0:
         parser().error('--duration must be > 0')
     try:
@@ -434,6 +452,9 @@ def main(argv=None):
     except RuntimeError as error:
         print(f'platform_bringup: {error}', file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print('platform_bringup: interrupted; the graph was stopped', file=sys.stderr)
+        return 130
     print(format_summary(result))
     if arguments.summary_json:
         Path(arguments.summary_json).parent.mkdir(parents=True, exist_ok=True)

@@ -99,21 +99,31 @@ def imu_vectors(message):
             _finite(_vector3(message.angular_velocity), 'angular_velocity'))
 
 
+def _set_six(pair, values):
+    """Write ``[linear, angular]`` into a message's two ``Vector3`` fields."""
+    linear, angular = pair
+    linear.x, linear.y, linear.z, angular.x, angular.y, angular.z = (
+        float(value) for value in values)
+
+
+def _six(pair, what):
+    """``[linear, angular]`` of a message's two ``Vector3`` fields, checked."""
+    linear, angular = pair
+    return _finite(np.concatenate([_vector3(linear), _vector3(angular)]), what)
+
+
 def accel_msg(stamp, frame_id, acceleration):
     """An ``AccelStamped`` of ``[dv/dt, dw/dt]`` [m/s^2, rad/s^2]."""
     message = AccelStamped()
     message.header.stamp = time_msg(stamp)
     message.header.frame_id = frame_id
-    linear, angular = message.accel.linear, message.accel.angular
-    linear.x, linear.y, linear.z, angular.x, angular.y, angular.z = (
-        float(value) for value in acceleration)
+    _set_six((message.accel.linear, message.accel.angular), acceleration)
     return message
 
 
 def accel_vector(message):
     """The six accelerations of an ``AccelStamped``, checked finite."""
-    return _finite(np.concatenate([_vector3(message.accel.linear),
-                                   _vector3(message.accel.angular)]), 'accel')
+    return _six((message.accel.linear, message.accel.angular), 'accel')
 
 
 def twist_msg(stamp, frame_id, twist):
@@ -121,16 +131,13 @@ def twist_msg(stamp, frame_id, twist):
     message = TwistStamped()
     message.header.stamp = time_msg(stamp)
     message.header.frame_id = frame_id
-    linear, angular = message.twist.linear, message.twist.angular
-    linear.x, linear.y, linear.z, angular.x, angular.y, angular.z = (
-        float(value) for value in twist)
+    _set_six((message.twist.linear, message.twist.angular), twist)
     return message
 
 
 def twist_vector(message):
     """The six velocities of a ``TwistStamped``, checked finite."""
-    return _finite(np.concatenate([_vector3(message.twist.linear),
-                                   _vector3(message.twist.angular)]), 'twist')
+    return _six((message.twist.linear, message.twist.angular), 'twist')
 
 
 def _set_pose(pose, position, rotation):
@@ -176,15 +183,12 @@ def odometry_msg(stamp, frame_id, child_frame_id, position, rotation, twist):
     message.header.frame_id = frame_id
     message.child_frame_id = child_frame_id
     _set_pose(message.pose.pose, position, rotation)
-    linear, angular = message.twist.twist.linear, message.twist.twist.angular
-    linear.x, linear.y, linear.z, angular.x, angular.y, angular.z = (
-        float(value) for value in twist)
+    _set_six((message.twist.twist.linear, message.twist.twist.angular), twist)
     return message
 
 
 def odometry_arrays(message):
     """``(position, rotation, twist)`` of an ``Odometry``, checked."""
     position, rotation = _pose(message.pose.pose)
-    twist = _finite(np.concatenate([_vector3(message.twist.twist.linear),
-                                    _vector3(message.twist.twist.angular)]), 'twist')
-    return position, rotation, twist
+    return position, rotation, _six((message.twist.twist.linear, message.twist.twist.angular),
+                                    'twist')

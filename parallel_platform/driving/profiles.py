@@ -6,7 +6,6 @@ import numpy as np
 
 from parallel_platform.closed_loop import (acceleration_trajectory, hold_trajectory,
                                            sine_trajectory)
-from parallel_platform.control import DesiredState
 
 #: Profile names accepted by :func:`make_profile`.
 PROFILES = ('hold', 'seed_steps', 'sine')
@@ -143,10 +142,3 @@ def _slice(trajectory, start, stop):
     return type(trajectory)(trajectory.time[start:stop] - trajectory.time[start],
                             trajectory.position[start:stop], trajectory.rotation[start:stop],
                             trajectory.twist[start:stop], trajectory.acceleration[start:stop])
-
-
-def hold_state(position, rotation=None):
-    """At rest at a pose."""
-    return DesiredState(np.asarray(position, dtype=float),
-                        np.eye(3) if rotation is None else np.asarray(rotation, dtype=float),
-                        np.zeros(6), np.zeros(6))

@@ -72,7 +72,7 @@ class ParameterSpec:
         descriptor = ParameterDescriptor(description=self.description,
                                          read_only=self.read_only,
                                          additional_constraints=self.allowed())
-        if self.bounds and isinstance(self.default, bool) is False:
+        if self.bounds and not isinstance(self.default, bool):
             if isinstance(self.default, int):
                 descriptor.integer_range = [IntegerRange(
                     from_value=int(self.bounds[0]), to_value=int(self.bounds[1]), step=0)]

@@ -21,6 +21,8 @@ two_dof
     ``K_hat`` with inputs (reference, measured) and output (command).
 compensator
     Tustin discretisation and the per-sample run-time filter.
+measurement
+    The run-time IMU measurement (tare, base frame, gravity, angular acceleration).
 design
     End-to-end design per axis, design files, iterative design.
 synthetic
@@ -38,7 +40,10 @@ step_test
     The seed's Figure 10 (step test with and without feedback).
 cli
     The ``hinf_design`` command.
+nodes
+    The ROS 2 acceleration-feedback node (the only module here that imports rclpy).
 """
 
-__all__ = ['cli', 'compensator', 'design', 'identification', 'mseq', 'platform_plant',
-           'report', 'step_test', 'synthesis', 'synthetic', 'two_dof', 'weights', 'workflow']
+__all__ = ['cli', 'compensator', 'design', 'identification', 'measurement', 'mseq',
+           'platform_plant', 'report', 'step_test', 'synthesis', 'synthetic', 'two_dof',
+           'weights', 'workflow']

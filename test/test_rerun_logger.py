@@ -30,7 +30,7 @@ from parallel_platform.nodes.runtime import diagnostic_array, OK, parameter_over
 DOMAIN_ID = 83
 #: Bounds on every wait [s]: generous, a loaded 2-core CI machine imports slowly.
 START_TIMEOUT = 90.0
-STOP_TIMEOUT = 30.0
+STOP_TIMEOUT = 120.0     # s; a loaded two-core machine was seen to need more than 30
 #: The ``rerun`` CLI that ships in the rerun-sdk wheel (``.venv/bin/rerun`` runs this binary).
 RERUN = Path(rerun_cli.__file__).parent / 'rerun'
 CONFIG = Path(__file__).resolve().parents[1] / 'config'

@@ -12,8 +12,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _run(rate, duration, executor, design, domain_id, out):
     summary = out / f'graph_{rate:g}hz_{executor}.json'
-    feedback = 'both' if design is None or design.is_file() else 'off'
-    if feedback == 'off':
+    feedback = 'both' if design is None or design.is_file() else 'none'
+    if feedback == 'none':
         print(f'no design for {rate:g} Hz ({design}): dynamic control only', flush=True)
         design = None
     command = [sys.executable, '-m', 'platform_graph.bringup', '--mode', 'realtime',
@@ -35,7 +35,7 @@ def _design_for(rate, out):
     if rate == 1000.0:
         return None
     path = out / f'design_{rate:g}hz.yaml'
-    if not path.is_file():
+    if not path.is_file() and not (out / f'hinf_design_{rate:g}hz').is_dir():
         print(f'making a {rate:g} Hz design with hinf_design (a few minutes) ...', flush=True)
         subprocess.run([sys.executable, '-m', 'hinf_accel.cli', '--rate-hz', str(rate),
                         '--config', str(path), '--out', str(out / f'hinf_design_{rate:g}hz'),
@@ -48,7 +48,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--rates', type=float, nargs='+', default=[500.0, 1000.0])
     parser.add_argument('--duration', type=float, default=60.0, help='s per phase')
-    parser.add_argument('--executor', default='serial')
+    parser.add_argument('--executor', default='auto')
     parser.add_argument('--domain-id', type=int, default=44)
     parser.add_argument('--out', type=Path, default=None,
                         help='folder for summaries, logs and designs (default: a temporary one)')

@@ -55,9 +55,11 @@ def parser():
                         'telemetry_replay_file:=game.pcap (repeatable)')
     result.add_argument('--duration', type=float, default=10.0,
                         help='seconds per phase (sim time in lockstep, wall time in realtime)')
-    result.add_argument('--feedback', choices=('on', 'off', 'both'), default='both',
+    result.add_argument('--feedback', choices=('on', 'off', 'both', 'none'), default='both',
                         help='both: the profile runs with the compensator on, then it is '
-                        'switched off at run time for a second phase')
+                        'switched off at run time for a second phase; none: no feedback node '
+                        '(the controller follows the reference directly; for a rate without '
+                        'a design; no G_D error is measured)')
     result.add_argument('--rate-hz', type=float, default=1000.0, help='control rate [Hz]')
     result.add_argument('--executor', default='auto',
                         help='leg executor of dynamics_control (see its parameter)')
@@ -105,7 +107,8 @@ def node_arguments(name, arguments):
         overrides['enable_on_start'] = lockstep
     elif name == 'dynamics_control':
         overrides['executor'] = arguments.executor
-        overrides['acceleration_source'] = 'feedback'
+        overrides['acceleration_source'] = ('reference' if arguments.feedback == 'none'
+                                            else 'feedback')
     elif name == 'acceleration_feedback':
         overrides['enabled'] = arguments.feedback != 'off'
         if arguments.design_file:
@@ -252,14 +255,21 @@ def run(arguments):
                        ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
     os.environ.pop('ROS_STATIC_PEERS', None)
     lockstep = arguments.mode == 'lockstep'
-    design_path = arguments.design_file or default_config_dir() / 'acceleration_feedback.yaml'
-    design = load_design(design_path)
-    heave_stages = design.axes[summary.HEAVE]
-    bandwidth = float(heave_stages[-1].raw['desired_bandwidth']) if heave_stages else 100.0
+    with_feedback = arguments.feedback != 'none'
+    bandwidth = 100.0
+    if with_feedback:
+        design_path = (arguments.design_file
+                       or default_config_dir() / 'acceleration_feedback.yaml')
+        heave_stages = load_design(design_path).axes[summary.HEAVE]
+        if heave_stages:
+            bandwidth = float(heave_stages[-1].raw['desired_bandwidth'])
     period = 1.0 / arguments.rate_hz
     nodes = [(name, module) for name, module in NODES
              if not (name == 'driving_simulator' and arguments.profile == 'none')
-             and not (name == 'rerun_logger' and not (arguments.rrd or arguments.spawn))]
+             and not (name == 'rerun_logger' and not (arguments.rrd or arguments.spawn))
+             and not (name == 'acceleration_feedback' and not with_feedback)]
+    ready = ('acceleration_feedback: compensator' if with_feedback
+             else 'dynamics_control: loop')
 
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
@@ -290,15 +300,18 @@ def run(arguments):
             if name == 'platform_simulator' and lockstep:
                 extra = _lockstep_gates([other for other, _ in nodes])
             graph.start(name, module, node_arguments(name, arguments) + extra)
-        _wait(lambda: monitor.diagnostic('acceleration_feedback: compensator') is not None,
-              120.0, graph, 'the graph to come up')
+        _wait(lambda: monitor.diagnostic(ready) is not None, 120.0, graph,
+              'the graph to come up')
         if not lockstep:
             _enable(monitor, graph)
-            _wait(lambda: monitor.diagnostic('acceleration_feedback: compensator')[2]
-                  .get('tared') == 'True', 60.0, graph, 'the accelerometer tare')
+            if with_feedback:
+                _wait(lambda: monitor.diagnostic(ready)[2].get('tared') == 'True', 60.0,
+                      graph, 'the accelerometer tare')
             if deferred:
                 graph.start(*deferred, node_arguments(deferred[0], arguments))
-                _wait(lambda: bool(monitor.snapshot()[0]), 60.0, graph, 'the first reference')
+                if with_feedback:
+                    _wait(lambda: bool(monitor.snapshot()[0]), 60.0, graph,
+                          'the first reference')
         rss_start = {}
         for name, process in graph.processes.items():
             cpu_start[name] = summary.cpu_seconds(process.pid)

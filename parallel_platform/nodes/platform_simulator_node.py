@@ -52,10 +52,12 @@ class PlatformSimulatorNode(Node):
     with that sample, commands it (with the simulated actuation delay of
     ``config/simulator.yaml``, exactly as the offline runner does) and
     integrates one period; the IMU sample taken during the period is
-    published as soon as it exists. In ``realtime`` it integrates on the
-    steady clock at its physics rate and applies the newest motor torque
-    from the next integration step on (zero-order hold, no simulated delay:
-    the graph's own latency is the delay), and measures that latency.
+    published as soon as it exists. In ``realtime`` it runs on the steady
+    clock: at each period's due time it applies the newest motor torque
+    (zero-order hold; no simulated delay: the graph's own latency is the
+    delay), publishes the period's samples and integrates the period; it
+    measures the latency from a sample's stamp to the moment the torque that
+    answers it is applied.
     """
 
     def __init__(self):
@@ -259,13 +261,20 @@ class PlatformSimulatorNode(Node):
         previous_stamp = None
 
         def wait_until(due):
-            """Serve the subscriptions until ``due`` (steady clock) and return the lateness."""
+            """Serve the subscriptions until ``due`` (steady clock) and return the lateness.
+
+            One executor call costs about 80 us here, so the waits are at the period
+            boundaries only, and a late period still takes what arrived (one call).
+            """
+            waited = False
             while not stop.is_set():
                 remaining = due - time.monotonic()
                 if remaining <= 0.0:
                     break
                 executor.spin_once(timeout_sec=remaining)
-            executor.spin_once(timeout_sec=0.0)
+                waited = True
+            if not waited:
+                executor.spin_once(timeout_sec=0.0)
             return time.monotonic() - due
 
         while not stop.is_set():
@@ -280,15 +289,14 @@ class PlatformSimulatorNode(Node):
             if previous_stamp is not None and self.applied_stamp != previous_stamp:
                 self.statistics.miss()
             previous_stamp = stamp = self._publish_sample()
-            execution = 0.0
-            for substep in range(self.substeps):
-                if substep:
-                    wait_until(origin + (self.simulator.time - sim_start))
-                tic = time.monotonic()
-                self._apply_pending()
+            tic = time.monotonic()
+            for _ in range(self.substeps):
+                # The period's integration steps back to back: a torque that arrives during
+                # the wait before the next sample acts from that sample on (zero-order hold
+                # at the control rate).
                 self.simulator.step()
                 self._publish_imu_if_new()
-                execution += time.monotonic() - tic
+            execution = time.monotonic() - tic
             self.statistics.cycle(period_start, execution)
             self.period_index += 1
             if self.period_index % diagnostics_every == 0:

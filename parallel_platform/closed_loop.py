@@ -22,14 +22,13 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import yaml
 
 from parallel_platform.config_fields import FieldReader
 from parallel_platform.control import (check_reference, ControlGains, DesiredState,
                                        JointPDController, ReferenceRejected,
                                        ResolvedAccelerationController)
 from parallel_platform.dynamics import VirtualCutInverseDynamics
-from parallel_platform.model import ConfigError, default_config_dir
+from parallel_platform.model import ConfigError, default_config_dir, read_config_document
 
 # -- reference trajectories ------------------------------------------------------------------
 
@@ -321,10 +320,7 @@ def dynamic_control_config_from_dict(document, source='dynamic_control'):
 def load_dynamic_control_config(path):
     """Load a :class:`DynamicControlConfig` from a YAML file."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'{path}: cannot read dynamic control file: {error}') from error
+    document = read_config_document(path, 'dynamic control')
     return dynamic_control_config_from_dict(document, source=str(path))
 
 

@@ -6,12 +6,12 @@ import math
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from parallel_platform.config_fields import FieldReader
 from parallel_platform.dynamics import make_leg_executor, VirtualCutInverseDynamics
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics, solve
-from parallel_platform.model import ConfigError, default_config_dir, load_default_platform
+from parallel_platform.model import (ConfigError, default_config_dir, load_default_platform,
+                                     read_config_document)
 
 NUMBER_OF_ACTUATORS = 6
 #: Round-off allowance on time comparisons [s]: a message exactly one timeout old is fresh.
@@ -276,10 +276,7 @@ def load_drive_limits(path, platform=None):
         If the file cannot be read or a field is invalid (the message names it).
     """
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'{path}: cannot read drive file: {error}') from error
+    document = read_config_document(path, 'drive')
     return drive_limits_from_dict(document, source=str(path), platform=platform)
 
 

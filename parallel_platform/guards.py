@@ -6,11 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import yaml
 
 from parallel_platform.config_fields import FieldReader
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics
-from parallel_platform.model import ConfigError, default_config_dir
+from parallel_platform.model import ConfigError, default_config_dir, read_config_document
 
 NUMBER_OF_ACTUATORS = 6
 
@@ -97,10 +96,7 @@ def guard_config_from_dict(document, source='guards'):
 def load_guard_config(path):
     """Load a :class:`GuardConfig` from a YAML file such as ``config/guards.yaml``."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'{path}: cannot read guards file: {error}') from error
+    document = read_config_document(path, 'guards')
     return guard_config_from_dict(document, source=str(path))
 
 

@@ -14,6 +14,21 @@ class ConfigError(ValueError):
     """A configuration file is malformed; the message names the offending field."""
 
 
+def read_config_document(path, what):
+    """The parsed YAML document of a configuration file.
+
+    Raises
+    ------
+    ConfigError
+        ``"<path>: cannot read <what> file: <reason>"`` if it cannot be read or parsed.
+    """
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ConfigError(f'{path}: cannot read {what} file: {error}') from error
+
+
 @dataclass(frozen=True)
 class RigidBodyInertia:
     """Mass properties of one rigid body.
@@ -316,10 +331,7 @@ def load_platform(path):
         If the file cannot be parsed or a field is invalid (the message names it).
     """
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'{path}: cannot read platform file: {error}') from error
+    document = read_config_document(path, 'platform')
     return platform_from_dict(document, source=str(path))
 
 

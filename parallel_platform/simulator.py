@@ -50,13 +50,12 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import yaml
 
 from parallel_platform.closed_chain import ClosedChainPlatform, LEG_DOF
 from parallel_platform.config_fields import FieldReader
 from parallel_platform.dynamics import build_leg_chains
 from parallel_platform.kinematics import retract
-from parallel_platform.model import ConfigError, default_config_dir
+from parallel_platform.model import ConfigError, default_config_dir, read_config_document
 
 HEAVE = 2
 # Steps between constraint checks (one check costs about a third of a step).
@@ -354,10 +353,7 @@ def load_simulator_config(path):
         If the file cannot be read or a field is invalid (the message names it).
     """
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'{path}: cannot read simulator file: {error}') from error
+    document = read_config_document(path, 'simulator')
     return simulator_config_from_dict(document, source=str(path))
 
 

@@ -14,7 +14,7 @@ import yaml
 from parallel_platform.config_fields import FieldReader
 from parallel_platform.control import DesiredState
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics
-from parallel_platform.model import ConfigError, default_config_dir
+from parallel_platform.model import ConfigError, default_config_dir, read_config_document
 
 #: Standard gravity used to split the vehicle's specific force into its
 #: acceleration and the gravity reaction [m/s^2].
@@ -280,10 +280,7 @@ def load_cueing_config(path=None, preset=None):
         If the file cannot be read or a field is invalid (named, with its range).
     """
     path = Path(default_config_dir() / 'cueing.yaml' if path is None else path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'{path}: cannot read cueing file: {error}') from error
+    document = read_config_document(path, 'cueing')
     return cueing_config_from_dict(document, preset, source=str(path))
 
 

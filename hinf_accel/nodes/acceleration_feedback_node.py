@@ -16,7 +16,7 @@ from hinf_accel.measurement import ImuMeasurement
 from parallel_platform.control import pose_error
 from parallel_platform.model import default_config_dir, load_platform
 from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, guarded,
+from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array,
                                              OK, ParameterError, ParameterSpec, Rejections,
                                              run_node, sim_time_parameter, WARN)
 from parallel_platform.nodes.stamps import StampedBuffer
@@ -115,14 +115,12 @@ class AccelerationFeedbackNode(Node):
             AccelStamped, interface.FEEDBACK_REFERENCE, interface.RECORD_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
                                                            interface.DIAGNOSTICS, 10)
-        self._subscribe(Imu, interface.IMU, self._on_imu, interface.sensor_qos(self.lockstep))
-        self._subscribe(Odometry, interface.STATE, self._on_state, interface.CONTROL_QOS)
-        self._subscribe(PoseStamped, interface.REFERENCE_POSE, self._on_pose,
-                        interface.CONTROL_QOS)
-        self._subscribe(TwistStamped, interface.REFERENCE_TWIST, self._on_twist,
-                        interface.CONTROL_QOS)
-        self._subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._on_accel,
-                        interface.CONTROL_QOS)
+        subscribe = self.rejections.subscribe
+        subscribe(Imu, interface.IMU, self._on_imu, interface.sensor_qos(self.lockstep))
+        subscribe(Odometry, interface.STATE, self._on_state, interface.CONTROL_QOS)
+        subscribe(PoseStamped, interface.REFERENCE_POSE, self._on_pose, interface.CONTROL_QOS)
+        subscribe(TwistStamped, interface.REFERENCE_TWIST, self._on_twist, interface.CONTROL_QOS)
+        subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._on_accel, interface.CONTROL_QOS)
         self.create_service(SetBool, '~/set_enabled', self._on_set_enabled)
         self.create_timer(1.0, self._publish_diagnostics)
         if not self.lockstep:
@@ -133,10 +131,6 @@ class AccelerationFeedbackNode(Node):
             f'design {design_path} ({design.created}), compensator '
             f'{"on" if values["enabled"] else "off"}, '
             f'{"lockstep" if self.lockstep else "real time"} at {rate:g} Hz')
-
-    def _subscribe(self, message_type, topic, handler, qos):
-        self.create_subscription(message_type, topic, guarded(self.rejections, topic, handler),
-                                 qos)
 
     # -- inputs ------------------------------------------------------------------------------
 

@@ -22,7 +22,7 @@ from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import default_config_dir, load_platform
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
-                                             guarded, OK, ParameterError, ParameterSpec,
+                                             OK, ParameterError, ParameterSpec,
                                              Rejections, run_node, sim_time_parameter, WARN)
 from parallel_platform.nodes.stamps import StampedBuffer
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
@@ -120,25 +120,22 @@ class DynamicsControlNode(Node):
                                                      interface.CONTROL_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
                                                            interface.DIAGNOSTICS, 10)
-        self._subscribe(JointState, interface.JOINT_STATES, self._on_joint_state,
-                        interface.sensor_qos(self.lockstep))
-        self._subscribe(AccelStamped, interface.ACCEL_COMMAND, self._on_accel_command,
-                        interface.CONTROL_QOS)
-        self._subscribe(PoseStamped, interface.REFERENCE_POSE, self._on_reference_pose,
-                        interface.CONTROL_QOS)
-        self._subscribe(TwistStamped, interface.REFERENCE_TWIST, self._on_reference_twist,
-                        interface.CONTROL_QOS)
-        self._subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._on_reference_accel,
-                        interface.CONTROL_QOS)
+        subscribe = self.rejections.subscribe
+        subscribe(JointState, interface.JOINT_STATES, self._on_joint_state,
+                  interface.sensor_qos(self.lockstep))
+        subscribe(AccelStamped, interface.ACCEL_COMMAND, self._on_accel_command,
+                  interface.CONTROL_QOS)
+        subscribe(PoseStamped, interface.REFERENCE_POSE, self._on_reference_pose,
+                  interface.CONTROL_QOS)
+        subscribe(TwistStamped, interface.REFERENCE_TWIST, self._on_reference_twist,
+                  interface.CONTROL_QOS)
+        subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._on_reference_accel,
+                  interface.CONTROL_QOS)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f'{"lockstep" if self.lockstep else "real time"} at {config.rate:g} Hz, executor '
             f'{self.executor_name}, following '
             f'{interface.ACCEL_COMMAND if self.follow_feedback else "the reference"}')
-
-    def _subscribe(self, message_type, topic, handler, qos):
-        self.create_subscription(message_type, topic, guarded(self.rejections, topic, handler),
-                                 qos)
 
     # -- inputs ------------------------------------------------------------------------------
 

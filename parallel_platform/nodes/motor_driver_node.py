@@ -13,7 +13,7 @@ from parallel_platform.loop_statistics import SampleWindow
 from parallel_platform.model import default_config_dir, load_platform
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
-                                             guarded, OK, ParameterSpec, Rejections, run_node,
+                                             OK, ParameterSpec, Rejections, run_node,
                                              sim_time_parameter, WARN)
 
 PARAMETERS = (
@@ -68,14 +68,10 @@ class MotorDriverNode(Node):
                                                      interface.LATCHED_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
                                                            interface.DIAGNOSTICS, 10)
-        self.create_subscription(
-            JointState, interface.TORQUE_COMMAND,
-            guarded(self.rejections, interface.TORQUE_COMMAND, self._on_command),
-            interface.CONTROL_QOS)
-        self.create_subscription(
-            JointState, interface.JOINT_STATES,
-            guarded(self.rejections, interface.JOINT_STATES, self._on_joint_state),
-            interface.sensor_qos(self.lockstep))
+        self.rejections.subscribe(JointState, interface.TORQUE_COMMAND, self._on_command,
+                                  interface.CONTROL_QOS)
+        self.rejections.subscribe(JointState, interface.JOINT_STATES, self._on_joint_state,
+                                  interface.sensor_qos(self.lockstep))
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/emergency_stop', self._on_emergency_stop)
         self.create_service(Trigger, '~/reset', self._on_reset)

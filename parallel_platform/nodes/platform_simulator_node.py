@@ -14,7 +14,7 @@ from std_msgs.msg import Bool
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import default_config_dir, load_platform
 from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, guarded,
+from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array,
                                              OK, ParameterError, ParameterSpec, Rejections,
                                              run_node, WARN)
 from parallel_platform.simulator import load_simulator_config, PlatformSimulator
@@ -112,12 +112,9 @@ class PlatformSimulatorNode(Node):
             conversions.Odometry, interface.TRUE_STATE, interface.CONTROL_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray,
                                                            interface.DIAGNOSTICS, 10)
-        self.create_subscription(JointState, interface.MOTOR_TORQUES,
-                                 guarded(self.rejections, interface.MOTOR_TORQUES,
-                                         self._on_motor_torques), interface.CONTROL_QOS)
-        self.create_subscription(Bool, interface.BRAKE,
-                                 guarded(self.rejections, interface.BRAKE, self._on_brake),
-                                 interface.LATCHED_QOS)
+        self.rejections.subscribe(JointState, interface.MOTOR_TORQUES, self._on_motor_torques,
+                                  interface.CONTROL_QOS)
+        self.rejections.subscribe(Bool, interface.BRAKE, self._on_brake, interface.LATCHED_QOS)
         self.get_logger().info(
             f'{values["mode"]} at {rate:g} Hz, physics {config.rate:g} Hz '
             f'({self.substeps} steps a period), actuation delay '

@@ -153,6 +153,11 @@ class Rejections:
         """All rejections so far."""
         return sum(self.counts.values())
 
+    def subscribe(self, message_type, topic, handler, qos):
+        """A subscription of the node whose callback is ``guarded`` by these counts."""
+        return self.node.create_subscription(message_type, topic,
+                                             guarded(self, topic, handler), qos)
+
 
 def guarded(rejections, topic, handler):
     """A subscription callback that rejects bad messages instead of raising.

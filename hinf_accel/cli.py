@@ -115,7 +115,7 @@ def _write_outputs(result, arguments, experiments=None):
 
 
 def _coupling_text(coupling):
-    from hinf_accel.design import AXIS_NAMES
+    from parallel_platform.model import AXIS_NAMES
 
     if coupling is None:
         return ''
@@ -128,7 +128,7 @@ def _coupling_text(coupling):
 
 def _run_identify(arguments, settings, jobs, quiet):
     from hinf_accel import identification, platform_plant, report, workflow
-    from hinf_accel.design import AXIS_NAMES
+    from parallel_platform.model import AXIS_NAMES
 
     plant = platform_plant.SimulatedPlatformPlant()
     progress = _Progress(len(AXIS_NAMES), quiet)

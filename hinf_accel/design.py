@@ -33,10 +33,10 @@ import yaml
 from hinf_accel import compensator as runtime
 from hinf_accel import identification, mseq, synthesis, two_dof, weights
 from hinf_accel.frequency import log_grid, response
+from parallel_platform.model import AXIS_NAMES
 
 SCHEMA = 'hinf_accel/design'
 SCHEMA_VERSION = 1
-AXIS_NAMES = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
 
 
 class DesignFileError(ValueError):

@@ -77,7 +77,7 @@ import sys
 import numpy as np
 
 from hinf_accel import identification, mseq, synthesis
-from hinf_accel.design import AXIS_NAMES
+from parallel_platform.model import AXIS_NAMES
 from hinf_accel.measurement import ImuMeasurement
 from parallel_platform.closed_loop import build_controller, load_default_dynamic_control_config
 from parallel_platform.control import check_reference, DesiredState, pose_error

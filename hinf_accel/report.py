@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from hinf_accel import identification, two_dof, weights
-from hinf_accel.design import AXIS_NAMES
+from parallel_platform.model import AXIS_NAMES
 from hinf_accel.frequency import log_grid, response
 from parallel_platform.experiments import headless_pyplot
 

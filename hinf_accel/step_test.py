@@ -27,13 +27,12 @@ import control
 import numpy as np
 
 from hinf_accel import design, two_dof
-from hinf_accel.design import AXIS_NAMES
 from hinf_accel.platform_plant import SimulatedPlatformPlant
 from parallel_platform import experiments
 from parallel_platform.closed_loop import vertical_acceleration_steps
-from parallel_platform.model import default_config_dir
+from parallel_platform.config import default_config_dir
+from parallel_platform.model import AXIS_NAMES, HEAVE
 
-HEAVE = 2
 #: Band around the dominant mode in which the vibration is measured, as
 #: fractions of its frequency.
 VIBRATION_BAND = (0.7, 1.3)

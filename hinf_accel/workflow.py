@@ -37,7 +37,7 @@ import numpy as np
 import yaml
 
 from hinf_accel import design, identification, synthesis, two_dof, weights
-from hinf_accel.design import AXIS_NAMES
+from parallel_platform.model import AXIS_NAMES
 from hinf_accel.frequency import response
 from parallel_platform.control import ReferenceRejected
 

@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from parallel_platform.config_fields import FieldReader
+from parallel_platform.config import FieldReader
 from parallel_platform.control import (check_reference, ControlGains, DesiredState,
                                        JointPDController, ReferenceRejected,
                                        ResolvedAccelerationController)
 from parallel_platform.dynamics import VirtualCutInverseDynamics
-from parallel_platform.model import ConfigError, default_config_dir, read_config_document
+from parallel_platform.config import ConfigError, default_config_dir, read_config_document
 
 # -- reference trajectories ------------------------------------------------------------------
 
@@ -294,7 +294,7 @@ def dynamic_control_config_from_dict(document, source='dynamic_control'):
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         Naming the field, e.g. ``dynamic_control.natural_frequency``.
     """
     if not isinstance(document, dict) or not isinstance(document.get('dynamic_control'), dict):
@@ -325,7 +325,7 @@ def load_dynamic_control_config(path):
 
 
 def load_default_dynamic_control_config():
-    """Load ``dynamic_control.yaml`` from :func:`parallel_platform.model.default_config_dir`."""
+    """Load ``dynamic_control.yaml`` from :func:`parallel_platform.config.default_config_dir`."""
     return load_dynamic_control_config(default_config_dir() / 'dynamic_control.yaml')
 
 

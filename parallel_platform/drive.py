@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from parallel_platform.config_fields import FieldReader
+from parallel_platform.config import FieldReader
 from parallel_platform.dynamics import make_leg_executor, VirtualCutInverseDynamics
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics, solve
-from parallel_platform.model import (ConfigError, default_config_dir, load_default_platform,
-                                     read_config_document)
+from parallel_platform.model import load_default_platform
+from parallel_platform.config import ConfigError, default_config_dir, read_config_document
 
 NUMBER_OF_ACTUATORS = 6
 #: Round-off allowance on time comparisons [s]: a message exactly one timeout old is fresh.
@@ -180,7 +180,7 @@ def drive_limits_from_dict(document, source='drive', platform=None):
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         Naming the field and its allowed range, e.g. ``drive.torque_limit: must
         be in (0, 1200.0] N m (platform actuator.torque_limit), got 1500.0``.
     """
@@ -272,7 +272,7 @@ def load_drive_limits(path, platform=None):
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         If the file cannot be read or a field is invalid (the message names it).
     """
     path = Path(path)
@@ -281,7 +281,7 @@ def load_drive_limits(path, platform=None):
 
 
 def load_default_drive_limits(platform=None):
-    """Load ``drive.yaml`` from :func:`parallel_platform.model.default_config_dir`."""
+    """Load ``drive.yaml`` from :func:`parallel_platform.config.default_config_dir`."""
     return load_drive_limits(default_config_dir() / 'drive.yaml', platform)
 
 

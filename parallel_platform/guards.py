@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from parallel_platform.config_fields import FieldReader
+from parallel_platform.config import FieldReader
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics
-from parallel_platform.model import ConfigError, default_config_dir, read_config_document
+from parallel_platform.config import ConfigError, default_config_dir, read_config_document
 
 NUMBER_OF_ACTUATORS = 6
 
@@ -57,7 +57,7 @@ def guard_config_from_dict(document, source='guards'):
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         Naming the field and its allowed range, e.g. ``guards.max_condition_number:
         must be >= 1.0, got 0.5``.
     """
@@ -101,7 +101,7 @@ def load_guard_config(path):
 
 
 def load_default_guard_config():
-    """Load ``guards.yaml`` from :func:`parallel_platform.model.default_config_dir`."""
+    """Load ``guards.yaml`` from :func:`parallel_platform.config.default_config_dir`."""
     return load_guard_config(default_config_dir() / 'guards.yaml')
 
 

@@ -5,28 +5,16 @@ import math
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+from parallel_platform.config import ConfigError, default_config_dir, read_config_document
 
 NUMBER_OF_LEGS = 6
 
-
-class ConfigError(ValueError):
-    """A configuration file is malformed; the message names the offending field."""
-
-
-def read_config_document(path, what):
-    """The parsed YAML document of a configuration file.
-
-    Raises
-    ------
-    ConfigError
-        ``"<path>: cannot read <what> file: <reason>"`` if it cannot be read or parsed.
-    """
-    path = Path(path)
-    try:
-        return yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'{path}: cannot read {what} file: {error}') from error
+#: The six platform axes, in the order of every 6-vector of the package:
+#: translations along and rotations about the base frame's x, y, z.
+AXIS_NAMES = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
+#: Index of heave in `AXIS_NAMES`.
+HEAVE = AXIS_NAMES.index('heave')
 
 
 @dataclass(frozen=True)
@@ -333,18 +321,6 @@ def load_platform(path):
     path = Path(path)
     document = read_config_document(path, 'platform')
     return platform_from_dict(document, source=str(path))
-
-
-def default_config_dir():
-    """Return the ``config/`` folder: installed share folder, else the source tree."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory('parallel_platform')) / 'config'
-        if share.is_dir():
-            return share
-    except Exception:  # noqa: BLE001 - not installed through colcon: use the source tree
-        pass
-    return Path(__file__).resolve().parent.parent / 'config'
 
 
 def load_default_platform():

@@ -52,12 +52,12 @@ import numpy as np
 import pinocchio as pin
 
 from parallel_platform.closed_chain import ClosedChainPlatform, LEG_DOF
-from parallel_platform.config_fields import FieldReader
+from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
+                                      read_config_document)
 from parallel_platform.dynamics import build_leg_chains
 from parallel_platform.kinematics import retract
-from parallel_platform.model import ConfigError, default_config_dir, read_config_document
+from parallel_platform.model import HEAVE
 
-HEAVE = 2
 # Steps between constraint checks (one check costs about a third of a step).
 CONSTRAINT_CHECK_INTERVAL = 10
 
@@ -245,7 +245,7 @@ def simulator_config_from_dict(document, source='simulator'):
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         If a field is missing, unknown, of the wrong type or out of range; the
         message names it, e.g. ``simulator.friction.actuator.coulomb``.
     """
@@ -349,7 +349,7 @@ def load_simulator_config(path):
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         If the file cannot be read or a field is invalid (the message names it).
     """
     path = Path(path)
@@ -358,7 +358,7 @@ def load_simulator_config(path):
 
 
 def load_default_simulator_config():
-    """Load ``simulator.yaml`` from :func:`parallel_platform.model.default_config_dir`."""
+    """Load ``simulator.yaml`` from :func:`parallel_platform.config.default_config_dir`."""
     return load_simulator_config(default_config_dir() / 'simulator.yaml')
 
 

@@ -10,7 +10,7 @@ import sys
 import threading
 import time
 
-from parallel_platform.model import default_config_dir
+from parallel_platform.config import default_config_dir
 from parallel_platform.nodes.runtime import RT_PRIORITY_VARIABLE
 
 #: The graph, in start order: (node name, module, needs the design file).

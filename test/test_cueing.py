@@ -13,7 +13,8 @@ from parallel_platform.driving import scenarios
 from parallel_platform.driving.cueing import (ClassicalWashout, cueing_config_from_dict,
                                               load_cueing_config, preset_names)
 from parallel_platform.dynamics import build_leg_chains
-from parallel_platform.model import ConfigError, default_config_dir, load_default_platform
+from parallel_platform.model import load_default_platform
+from parallel_platform.config import ConfigError, default_config_dir
 
 PERIOD = 0.001
 REST = np.array([0.0, 0.0, 9.81])

@@ -16,7 +16,8 @@ from parallel_platform.closed_loop import (acceleration_trajectory, build_contro
                                            sine_trajectory, vertical_acceleration_steps)
 from parallel_platform.control import ReferenceRejected
 from parallel_platform.dynamics import VirtualCutInverseDynamics
-from parallel_platform.model import ConfigError, default_config_dir, load_default_platform
+from parallel_platform.model import load_default_platform
+from parallel_platform.config import ConfigError, default_config_dir
 from parallel_platform.simulator import (load_default_simulator_config, load_simulator_config,
                                          PlatformSimulator, simulator_config_from_dict)
 

@@ -14,7 +14,8 @@ from std_srvs.srv import SetBool
 from hinf_accel.design import DesignFileError, load_design
 from hinf_accel.measurement import ImuMeasurement
 from parallel_platform.control import pose_error
-from parallel_platform.model import default_config_dir, load_platform
+from parallel_platform.model import load_platform
+from parallel_platform.config import default_config_dir
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array,
                                              OK, ParameterError, ParameterSpec, Rejections,

@@ -11,10 +11,10 @@ import pinocchio as pin
 from scipy import linalg, signal
 import yaml
 
-from parallel_platform.config_fields import FieldReader
+from parallel_platform.config import FieldReader
 from parallel_platform.control import DesiredState
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics
-from parallel_platform.model import ConfigError, default_config_dir, read_config_document
+from parallel_platform.config import ConfigError, default_config_dir, read_config_document
 
 #: Standard gravity used to split the vehicle's specific force into its
 #: acceleration and the gravity reaction [m/s^2].
@@ -213,7 +213,7 @@ def cueing_config_from_dict(document, preset=None, source='cueing'):
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         Naming the field and its allowed range, e.g.
         ``cueing.presets.race_car.tilt.rate_limit_deg: must be in [0.1, 10.0]``.
     """
@@ -276,7 +276,7 @@ def load_cueing_config(path=None, preset=None):
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         If the file cannot be read or a field is invalid (named, with its range).
     """
     path = Path(default_config_dir() / 'cueing.yaml' if path is None else path)
@@ -424,7 +424,7 @@ class ClassicalWashout:
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         If the excursions that the preset can produce do not fit the
         platform's workspace with the configured margins.
 

@@ -14,9 +14,8 @@ import pinocchio as pin
 from parallel_platform.driving import scenarios as scenario_files
 from parallel_platform.driving.cueing import (ClassicalWashout, load_cueing_config,
                                               STANDARD_GRAVITY)
+from parallel_platform.model import AXIS_NAMES
 
-#: Axes compared: specific force surge, sway, heave [m/s^2], then roll, pitch, yaw rate [rad/s].
-AXIS_NAMES = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
 #: ICAO 9625 objective motion cueing test frequencies [rad/s].
 OMCT_FREQUENCIES = (0.100, 0.158, 0.251, 0.398, 0.631, 1.000, 1.585, 2.512, 3.981, 6.310,
                     10.000, 15.850)

@@ -16,7 +16,7 @@ from parallel_platform.driving.cueing import (ClassicalWashout, load_cueing_conf
 from parallel_platform.driving.profiles import make_profile, PROFILES
 from parallel_platform.driving.scenarios import resolve_scenario
 from parallel_platform.driving.telemetry import DECODERS, make_decoder, TelemetryReceiver
-from parallel_platform.model import ConfigError
+from parallel_platform.config import ConfigError
 
 #: Source kinds of ``driving_simulator_node`` (its parameter ``source``).
 SOURCES = ('profile', 'scenario', 'udp', 'vehicle_imu')

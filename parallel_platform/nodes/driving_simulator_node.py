@@ -10,7 +10,8 @@ from parallel_platform.driving.cueing import VehicleMotion
 from parallel_platform.driving.profiles import PROFILES
 from parallel_platform.driving.sources import (make_source, SourceError, SourceSettings,
                                                SOURCES, TELEMETRY_DECODERS)
-from parallel_platform.model import default_config_dir, load_platform
+from parallel_platform.model import load_platform
+from parallel_platform.config import default_config_dir
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, OK,
                                              ParameterError, ParameterSpec, Rejections,

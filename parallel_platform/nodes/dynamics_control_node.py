@@ -19,7 +19,8 @@ from parallel_platform.guards import (ForwardKinematicsHold, is_from_future, is_
 from parallel_platform.kinematics import KinematicsError
 from parallel_platform.leg_executors import build_dynamic_controller
 from parallel_platform.loop_statistics import LoopStatistics
-from parallel_platform.model import default_config_dir, load_platform
+from parallel_platform.model import load_platform
+from parallel_platform.config import default_config_dir
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
                                              OK, ParameterError, ParameterSpec,

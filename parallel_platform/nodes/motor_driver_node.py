@@ -10,7 +10,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from parallel_platform.drive import DriveState, load_drive_limits, MotorDrive
 from parallel_platform.loop_statistics import SampleWindow
-from parallel_platform.model import default_config_dir, load_platform
+from parallel_platform.model import load_platform
+from parallel_platform.config import default_config_dir
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
                                              OK, ParameterSpec, Rejections, run_node,

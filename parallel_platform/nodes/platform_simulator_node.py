@@ -12,7 +12,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Bool
 
 from parallel_platform.loop_statistics import LoopStatistics
-from parallel_platform.model import default_config_dir, load_platform
+from parallel_platform.model import load_platform
+from parallel_platform.config import default_config_dir
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array,
                                              OK, ParameterError, ParameterSpec, Rejections,

@@ -24,7 +24,8 @@ from hinf_accel import two_dof
 from hinf_accel.design import load_design
 from parallel_platform.kinematics import PlatformKinematics
 from parallel_platform.loop_statistics import SampleWindow
-from parallel_platform.model import default_config_dir, load_platform
+from parallel_platform.model import load_platform
+from parallel_platform.config import default_config_dir
 from parallel_platform.nodes import conversions, interface
 from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, guarded,
                                              OK, ParameterError, ParameterSpec, Rejections,

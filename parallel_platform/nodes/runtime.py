@@ -16,7 +16,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from parallel_platform.model import ConfigError
+from parallel_platform.config import ConfigError
 from parallel_platform.nodes.conversions import MessageRejected, time_msg
 
 #: Diagnostic levels.

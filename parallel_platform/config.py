@@ -1,10 +1,41 @@
-"""Typed readers for YAML mappings whose errors name the offending field."""
+"""Configuration files: reading them, the config folder, typed field readers naming each field."""
 
 import math
+from pathlib import Path
 
 import numpy as np
+import yaml
 
-from parallel_platform.model import ConfigError
+
+class ConfigError(ValueError):
+    """A configuration file is malformed; the message names the offending field."""
+
+
+def read_config_document(path, what):
+    """The parsed YAML document of a configuration file.
+
+    Raises
+    ------
+    ConfigError
+        ``"<path>: cannot read <what> file: <reason>"`` if it cannot be read or parsed.
+    """
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ConfigError(f'{path}: cannot read {what} file: {error}') from error
+
+
+def default_config_dir():
+    """Return the ``config/`` folder: installed share folder, else the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory('parallel_platform')) / 'config'
+        if share.is_dir():
+            return share
+    except Exception:  # noqa: BLE001 - not installed through colcon: use the source tree
+        pass
+    return Path(__file__).resolve().parent.parent / 'config'
 
 
 class _Required:
@@ -35,7 +66,7 @@ class FieldReader:
 
     Raises
     ------
-    parallel_platform.model.ConfigError
+    parallel_platform.config.ConfigError
         From every reader, with the field's dotted name first.
 
     Examples
@@ -46,7 +77,7 @@ class FieldReader:
     >>> reader.number('period')
     Traceback (most recent call last):
     ...
-    parallel_platform.model.ConfigError: simulator.period: missing
+    parallel_platform.config.ConfigError: simulator.period: missing
     """
 
     def __init__(self, mapping, field):

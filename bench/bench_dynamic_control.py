@@ -22,9 +22,8 @@ import numpy as np
 import pinocchio as pin
 
 from parallel_platform.control import ControlGains, DesiredState, ResolvedAccelerationController
-from parallel_platform.dynamics import (combine_leg_results, make_leg_executor,
-                                        VirtualCutInverseDynamics)
-from parallel_platform.leg_executors import combine_stacked
+from parallel_platform.dynamics import combine_leg_results, VirtualCutInverseDynamics
+from parallel_platform.leg_executors import combine_stacked, make_leg_executor
 from parallel_platform.model import load_default_platform
 
 PERIOD = 1e-3

@@ -1,20 +1,11 @@
-"""Virtual-cut inverse dynamics of the closed-chain platform (seed eq. 4-6).
-
-The closed mechanism is cut at the spherical joints of five legs; each leg
-becomes a serial chain ending at the endplate (:mod:`parallel_platform.leg_chain`),
-the six chains are evaluated independently (one parallel segment per cycle)
-and their virtual torques are mapped to the six actuators by
-``tau_1 = S^-T W^T tau_0 = S^-T sum_i G_i^T tau_i``.
-"""
+"""Virtual-cut inverse dynamics of the closed-chain platform (seed eq. 4-6), leg by leg."""
 
 from dataclasses import dataclass
-import multiprocessing
 
 import numpy as np
 
 from parallel_platform.kinematics import PlatformKinematics, solve
 from parallel_platform.leg_chain import LegChain
-from parallel_platform.processes import single_threaded_children
 
 ENDPLATE_LEG = 0
 
@@ -97,64 +88,14 @@ class SerialLegExecutor:
         """Nothing to release."""
 
 
-_WORKER_LEGS = {}
-
-
-def _worker_initialise(platform):
-    _WORKER_LEGS['chains'] = build_leg_chains(platform)
-
-
-def _worker_step(arguments):
-    index, position, rotation, twist, acceleration = arguments
-    return _WORKER_LEGS['chains'][index].step(position, rotation, twist, acceleration)
-
-
-class ProcessPoolLegExecutor:
-    """Runs the six leg steps in a pool of worker processes: one fork/join per cycle.
-
-    Each worker builds its own Pinocchio chains once (models are not shared
-    between processes); per cycle only the endplate state goes out and the
-    :class:`LegStepResult` comes back.
-
-    Parameters
-    ----------
-    platform : parallel_platform.model.PlatformModel
-        Platform to build the chains from in every worker.
-    processes : int, optional
-        Worker count; defaults to ``min(6, os.cpu_count())``.
-    start_method : str
-        multiprocessing start method; ``'forkserver'`` keeps workers clean of
-        the parent's threads (rclpy, DDS).
-    """
-
-    name = 'pickle_pool'
-
-    def __init__(self, platform, processes=None, start_method='forkserver'):
-        context = multiprocessing.get_context(start_method)
-        processes = processes or min(len(platform.legs), multiprocessing.cpu_count())
-        self.leg_count = len(platform.legs)
-        with single_threaded_children():
-            self.pool = context.Pool(processes, initializer=_worker_initialise,
-                                     initargs=(platform,))
-
-    def map(self, position, rotation, twist, acceleration):
-        """Return the six :class:`LegStepResult` for one cycle."""
-        work = [(index, position, rotation, twist, acceleration)
-                for index in range(self.leg_count)]
-        return self.pool.map(_worker_step, work, chunksize=1)
-
-    def status(self):
-        """Diagnostics: ``{'name': 'pickle_pool'}``."""
-        return {'name': 'pickle_pool'}
-
-    def close(self):
-        """Stop the workers."""
-        self.pool.terminate()
-        self.pool.join()
-
-
 class VirtualCutInverseDynamics:
     """Actuator torques for a commanded endplate acceleration (seed eq. 4-6).
+
+    The closed mechanism is cut at the spherical joints of five legs; each leg
+    becomes a serial chain ending at the endplate (:mod:`parallel_platform.leg_chain`),
+    the six chains are evaluated independently (one parallel segment per cycle)
+    and their virtual torques are mapped to the six actuators by
+    ``tau_1 = S^-T W^T tau_0 = S^-T sum_i G_i^T tau_i``.
 
     Parameters
     ----------
@@ -162,10 +103,10 @@ class VirtualCutInverseDynamics:
         Platform model.
     executor : object, optional
         Runs the leg steps; :class:`SerialLegExecutor` when omitted, or any of
-        :func:`make_leg_executor`'s. An executor with an ``inverse_dynamics``
-        method (fused, shared-memory pool) computes the whole result itself;
-        otherwise its ``map`` gives the per-leg results and
-        :func:`combine_leg_results` the torques.
+        :func:`parallel_platform.leg_executors.make_leg_executor`'s. An
+        executor with an ``inverse_dynamics`` method (fused, shared-memory
+        pool) computes the whole result itself; otherwise its ``map`` gives
+        the per-leg results and :func:`combine_leg_results` the torques.
 
     Examples
     --------
@@ -213,54 +154,3 @@ class VirtualCutInverseDynamics:
     def close(self):
         """Release the executor."""
         self.executor.close()
-
-
-#: Executor names accepted by :func:`make_leg_executor`: ``'serial'`` (one
-#: Pinocchio chain per leg, the reference), ``'fused'`` (all legs in one model,
-#: :class:`~parallel_platform.leg_executors.FusedLegExecutor`), ``'pool'``
-#: (persistent shared-memory workers,
-#: :class:`~parallel_platform.leg_executors.SharedMemoryPoolLegExecutor`),
-#: ``'pickle_pool'`` (:class:`ProcessPoolLegExecutor`, one pickled
-#: ``multiprocessing.Pool`` map per cycle), and ``'auto'`` (the fastest of
-#: serial, fused and pool by a short timed trial, see
-#: :func:`~parallel_platform.leg_executors.select_fastest_executor`).
-LEG_EXECUTORS = ('serial', 'fused', 'pool', 'pickle_pool', 'auto')
-
-
-def make_leg_executor(name, platform, **options):
-    """The leg executor called ``name`` (one of :data:`LEG_EXECUTORS`) for ``platform``.
-
-    Parameters
-    ----------
-    name : str
-    platform : parallel_platform.model.PlatformModel
-    **options
-        Passed to the pool's constructor (``'pool'``, and the pool candidate
-        of ``'auto'``), e.g. ``workers=1``.
-
-    Returns
-    -------
-    object
-        For ``VirtualCutInverseDynamics(platform, executor)``. Every executor
-        has ``status()`` (a dict for diagnostics: the pool's restarts and
-        fallbacks to the parent) and ``close()``. ``'auto'`` returns the
-        chosen executor with ``selection`` set to
-        ``{'chosen': name, 'trial_median_us': {name: us}, 'cycles': n}``.
-
-    Raises
-    ------
-    ValueError
-        For an unknown name.
-    """
-    if name == 'serial':
-        return SerialLegExecutor(build_leg_chains(platform))
-    if name == 'pickle_pool':
-        return ProcessPoolLegExecutor(platform)
-    if name in ('fused', 'pool', 'auto'):
-        from parallel_platform import leg_executors
-        if name == 'fused':
-            return leg_executors.FusedLegExecutor(platform)
-        if name == 'pool':
-            return leg_executors.SharedMemoryPoolLegExecutor(platform, **options)
-        return leg_executors.select_fastest_executor(platform, **options)[0]
-    raise ValueError(f'executor must be one of {", ".join(LEG_EXECUTORS)}, got {name!r}')

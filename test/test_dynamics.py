@@ -7,9 +7,9 @@ import pinocchio as pin
 import pytest
 
 from parallel_platform.closed_chain import ClosedChainPlatform
-from parallel_platform.dynamics import (ProcessPoolLegExecutor, SerialLegExecutor,
-                                        VirtualCutInverseDynamics)
+from parallel_platform.dynamics import SerialLegExecutor, VirtualCutInverseDynamics
 from parallel_platform.kinematics import retract
+from parallel_platform.leg_executors import ProcessPoolLegExecutor
 from parallel_platform.model import load_default_platform, RigidBodyInertia
 
 STATES = 60

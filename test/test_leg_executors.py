@@ -14,10 +14,10 @@ from parallel_platform.closed_loop import (build_controller,
                                            load_default_dynamic_control_config,
                                            sine_trajectory)
 from parallel_platform.control import DesiredState, ResolvedAccelerationController
-from parallel_platform.dynamics import (LEG_EXECUTORS, make_leg_executor, SerialLegExecutor,
-                                        VirtualCutInverseDynamics)
+from parallel_platform.dynamics import SerialLegExecutor, VirtualCutInverseDynamics
 from parallel_platform.kinematics import KinematicsError
 from parallel_platform.leg_executors import (build_dynamic_controller, FusedLegExecutor,
+                                             LEG_EXECUTORS, make_leg_executor,
                                              SharedMemoryPoolLegExecutor)
 from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import PlatformSimulator

@@ -3,7 +3,7 @@
 #
 #   make run [ARGS="..."]         the main job: the ROS 2 graph live, 10 s feedback on, 10 s off
 #                                 (platform_bringup), out/run.rrd and out/run_summary.json
-#   make figures [ARGS="..."]     the seed's Figures 6, 7 and 10 offline (parallel_platform.experiments)
+#   make figures [ARGS="..."]     the seed's Figures 6, 7 and 10 offline (platform_apps.experiments)
 #   make test [PYTEST_ARGS="..."] run the test suite
 #   make bench                    run every bench/*.py script in turn
 #   make report [REPORT_ARGS=...] regenerate the README's figures (tools/readme_report.py)
@@ -34,7 +34,7 @@ run: $(VENV)/.stamp
 	$(RUN_ENV) $(VPY) -m platform_graph.bringup $(RUN_ARGS) $(ARGS)
 
 figures: $(VENV)/.stamp
-	$(RUN_ENV) $(VPY) -m parallel_platform.experiments $(ARGS)
+	$(RUN_ENV) $(VPY) -m platform_apps.experiments $(ARGS)
 
 test: $(VENV)/.stamp
 	$(TEST_ENV) $(VPY) -m pytest -q test $(PYTEST_ARGS)

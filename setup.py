@@ -20,14 +20,14 @@ _maintainer = _manifest.find('maintainer')
 # Console scripts, installed to lib/<package_name>/ so `ros2 run` finds them.
 # One line per executable: 'name = module.path:function'.
 CONSOLE_SCRIPTS = [
-    'platform_experiments = parallel_platform.experiments:main',
-    'hinf_design = hinf_accel.cli:main',
-    'platform_simulator_node = parallel_platform.nodes.platform_simulator_node:main',
-    'motor_driver_node = parallel_platform.nodes.motor_driver_node:main',
-    'dynamics_control_node = parallel_platform.nodes.dynamics_control_node:main',
-    'acceleration_feedback_node = hinf_accel.nodes.acceleration_feedback_node:main',
-    'driving_simulator_node = parallel_platform.nodes.driving_simulator_node:main',
-    'rerun_logger_node = parallel_platform.nodes.rerun_logger_node:main',
+    'platform_experiments = platform_apps.experiments:main',
+    'hinf_design = platform_apps.hinf_design:main',
+    'platform_simulator_node = platform_nodes.platform_simulator_node:main',
+    'motor_driver_node = platform_nodes.motor_driver_node:main',
+    'dynamics_control_node = platform_nodes.dynamics_control_node:main',
+    'acceleration_feedback_node = platform_nodes.acceleration_feedback_node:main',
+    'driving_simulator_node = platform_nodes.driving_simulator_node:main',
+    'rerun_logger_node = platform_nodes.rerun_logger_node:main',
     'platform_bringup = platform_graph.bringup:main',
 ]
 

@@ -37,7 +37,7 @@ def _design_for(rate, out):
     path = out / f'design_{rate:g}hz.yaml'
     if not path.is_file() and not (out / f'hinf_design_{rate:g}hz').is_dir():
         print(f'making a {rate:g} Hz design with hinf_design (a few minutes) ...', flush=True)
-        subprocess.run([sys.executable, '-m', 'hinf_accel.cli', '--rate-hz', str(rate),
+        subprocess.run([sys.executable, '-m', 'platform_apps.hinf_design', '--rate-hz', str(rate),
                         '--config', str(path), '--out', str(out / f'hinf_design_{rate:g}hz'),
                         '--no-plots', '--quiet'], cwd=REPO, check=False, timeout=3600)
     return path

@@ -23,7 +23,7 @@
 #   max_condition, and the box inside the design workspace (+-0.15 m, +-15 deg).
 #   A preset that does not fit is refused with the field to change.
 #
-# The two presets trade differently (figures: python -m parallel_platform.driving.cueing_quality):
+# The two presets trade differently (figures: python -m platform_apps.cueing_quality):
 # the box guarantee leaves a +-0.15 m platform little translation, so a high
 # translational corner (race_car) gives sharp onset cues that lead the vehicle by
 # up to 140 deg near 2.5 rad/s (a lane change) and correlate poorly or negatively in

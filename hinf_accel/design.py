@@ -26,6 +26,7 @@ dynamic controller instead of ``reference[k]`` (see
 import dataclasses
 import datetime
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import yaml
@@ -33,10 +34,16 @@ import yaml
 from hinf_accel import compensator as runtime
 from hinf_accel import identification, mseq, synthesis, two_dof, weights
 from hinf_accel.frequency import log_grid, response
+from parallel_platform.config import default_config_dir
 from parallel_platform.model import AXIS_NAMES
 
 SCHEMA = 'hinf_accel/design'
 SCHEMA_VERSION = 1
+
+
+def default_design_path():
+    """``config/acceleration_feedback.yaml`` (installed share folder, else the source tree)."""
+    return Path(default_config_dir()) / 'acceleration_feedback.yaml'
 
 
 class DesignFileError(ValueError):

@@ -273,3 +273,26 @@ def reference_tracking_error(controller, plant, omega=None, duration=0.3, dt=1e-
     wanted = control.step_response(controller.desired, time).outputs
     step_error = float(np.max(np.abs(np.ravel(achieved) - np.ravel(wanted))))
     return frequency_error, step_error
+
+
+def desired_acceleration(reference, dt, bandwidths):
+    """Reference filtered by ``G_D`` per axis (zero-order-hold equivalent, from rest).
+
+    Parameters
+    ----------
+    reference : ndarray, shape (n, 6)
+        Reference acceleration.
+    dt : float
+        Sampling period, s.
+    bandwidths : sequence of float
+        ``G_D`` bandwidth per axis, rad/s.
+
+    Returns
+    -------
+    ndarray, shape (n, 6)
+    """
+    out = np.empty_like(reference, dtype=float)
+    for axis, bandwidth in enumerate(bandwidths):
+        system = control.c2d(control.ss(desired_response(bandwidth)), dt)
+        out[:, axis] = np.ravel(control.forced_response(system, U=reference[:, axis]).outputs)
+    return out

@@ -3,7 +3,7 @@
 The joint identification and design loop of section 4.2 of Yamane et al.
 (steps 1-4) around a plant that can be excited one axis at a time
 (`hinf_accel.platform_plant`), or a single design (steps 1-3) from a log of
-a real platform.  Used by the ``hinf_design`` command (`hinf_accel.cli`).
+a real platform.  Used by the ``hinf_design`` command (`platform_apps.hinf_design`).
 
 Round ``k`` excites each axis in turn with the compensator stages found so
 far in the loop (none in round 0), measures how far the response from the
@@ -633,7 +633,7 @@ def save_result(path, result, created=None):
                                   created=created)
     coupling = result.cross_coupling
     document['provenance'] = {
-        'tool': 'hinf_design (hinf_accel.cli)',
+        'tool': 'hinf_design (platform_apps.hinf_design)',
         'source': _plain(result.source),
         'spec': {'max_tracking_error': float(result.spec.max_tracking_error),
                  'band': [float(x) for x in result.spec.band],

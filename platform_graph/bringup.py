@@ -11,16 +11,17 @@ import threading
 import time
 
 from parallel_platform.config import default_config_dir
-from parallel_platform.nodes.runtime import RT_PRIORITY_VARIABLE
+from parallel_platform.model import HEAVE
+from platform_nodes.runtime import RT_PRIORITY_VARIABLE
 
 #: The graph, in start order: (node name, module, needs the design file).
 NODES = (
-    ('platform_simulator', 'parallel_platform.nodes.platform_simulator_node'),
-    ('motor_driver', 'parallel_platform.nodes.motor_driver_node'),
-    ('dynamics_control', 'parallel_platform.nodes.dynamics_control_node'),
-    ('acceleration_feedback', 'hinf_accel.nodes.acceleration_feedback_node'),
-    ('driving_simulator', 'parallel_platform.nodes.driving_simulator_node'),
-    ('rerun_logger', 'parallel_platform.nodes.rerun_logger_node'),
+    ('platform_simulator', 'platform_nodes.platform_simulator_node'),
+    ('motor_driver', 'platform_nodes.motor_driver_node'),
+    ('dynamics_control', 'platform_nodes.dynamics_control_node'),
+    ('acceleration_feedback', 'platform_nodes.acceleration_feedback_node'),
+    ('driving_simulator', 'platform_nodes.driving_simulator_node'),
+    ('rerun_logger', 'platform_nodes.rerun_logger_node'),
 )
 #: The nodes of the control loop (real-time scheduling with --rt-priority).
 LOOP_NODES = ('platform_simulator', 'motor_driver', 'dynamics_control', 'acceleration_feedback')
@@ -260,7 +261,7 @@ def run(arguments):
     if with_feedback:
         design_path = (arguments.design_file
                        or default_config_dir() / 'acceleration_feedback.yaml')
-        heave_stages = load_design(design_path).axes[summary.HEAVE]
+        heave_stages = load_design(design_path).axes[HEAVE]
         if heave_stages:
             bandwidth = float(heave_stages[-1].raw['desired_bandwidth'])
     period = 1.0 / arguments.rate_hz

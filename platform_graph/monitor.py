@@ -8,7 +8,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 
-from parallel_platform.nodes import conversions, interface
+from platform_nodes import conversions, interface
 
 
 class GraphMonitor(Node):

@@ -4,12 +4,10 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 
-import control
 import numpy as np
 
 from hinf_accel import two_dof
-
-HEAVE = 2
+from parallel_platform.model import HEAVE
 
 
 def desired_response(reference, period, bandwidth):
@@ -24,9 +22,8 @@ def desired_response(reference, period, bandwidth):
     bandwidth : float
         ``G_D`` bandwidth [rad/s] (the design file's ``desired_bandwidth``).
     """
-    system = control.c2d(control.ss(two_dof.desired_response(bandwidth)), period)
-    return np.ravel(control.forced_response(system, U=np.asarray(reference, dtype=float))
-                    .outputs)
+    column = np.asarray(reference, dtype=float)[:, np.newaxis]
+    return two_dof.desired_acceleration(column, period, [bandwidth])[:, 0]
 
 
 @dataclass(frozen=True)
@@ -45,7 +42,7 @@ def rms_errors(reference, measured, period, bandwidth, windows, axis=HEAVE):
     was computed from, ``measured`` each IMU sample stamp to the measured
     endplate acceleration. Sample ``t_k`` of the measurement describes the
     instant ``t_k``, and so does ``G_D`` applied to the references up to
-    command ``k`` (the alignment of `hinf_accel.step_test`): both are joined
+    command ``k`` (the alignment of `platform_apps.step_test`): both are joined
     on their stamps.
 
     Parameters

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from parallel_platform.driving import cueing_quality
+from platform_apps import cueing_quality
 
 
 def test_agreement_metrics_on_known_signals():

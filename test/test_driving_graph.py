@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from parallel_platform.driving.cueing import STANDARD_GRAVITY
-from parallel_platform.driving.cueing_quality import agreement, SIGNAL_FLOOR
+from platform_apps.cueing_quality import agreement, SIGNAL_FLOOR
 from parallel_platform.driving.scenarios import load_built_in
 from parallel_platform.driving.sources import make_source, SourceSettings, write_pcap
 from parallel_platform.model import load_default_platform
@@ -24,7 +24,7 @@ START_NS = 1_000_000_000       # the source starts at 1 s of sim time (after the
 SURGE, SWAY = 0, 1
 #: Platform-vs-vehicle specific-force correlation of the same chain without ROS (road_car,
 #: feedback on, cueing_quality's offline plant, its true orientation):
-#: ``python -m parallel_platform.driving.cueing_quality --scenarios brake --max-duration 8
+#: ``python -m platform_apps.cueing_quality --scenarios brake --max-duration 8
 #: --axes`` prints surge 0.582.
 BRAKE_SURGE_OFFLINE = 0.582
 #: The slalom's first 4 s as the BeamNG stream of :func:`scenario_capture` (100 Hz, held),
@@ -59,7 +59,7 @@ class _StateRecorder:
         from nav_msgs.msg import Odometry
         import rclpy
 
-        from parallel_platform.nodes import interface
+        from platform_nodes import interface
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, args=[], domain_id=domain_id)
@@ -72,7 +72,7 @@ class _StateRecorder:
         self.thread.start()
 
     def _on_state(self, message):
-        from parallel_platform.nodes import conversions
+        from platform_nodes import conversions
         _, rotation, _ = conversions.odometry_arrays(message)
         self.rotations[conversions.stamp_ns(message.header.stamp)] = rotation
 
@@ -208,7 +208,7 @@ def test_replayed_udp_stream_sway_cue_through_the_graph(slalom_replay):
 ])
 def test_bad_source_parameters_stop_the_node_with_one_line(arguments, named):
     process = subprocess.run(
-        [sys.executable, '-m', 'parallel_platform.nodes.driving_simulator_node', '--ros-args',
+        [sys.executable, '-m', 'platform_nodes.driving_simulator_node', '--ros-args',
          *arguments], env=_environment(76), capture_output=True, text=True, timeout=120)
     assert process.returncode == 2, process.stdout + process.stderr
     lines = process.stderr.strip().splitlines()
@@ -226,11 +226,11 @@ def test_vehicle_imu_topic_drives_the_washout_and_fades_when_it_stops():
     import rclpy
     from sensor_msgs.msg import Imu
 
-    from parallel_platform.nodes import interface
+    from platform_nodes import interface
 
     domain_id = 78
     process = subprocess.Popen(
-        [sys.executable, '-m', 'parallel_platform.nodes.driving_simulator_node', '--ros-args',
+        [sys.executable, '-m', 'platform_nodes.driving_simulator_node', '--ros-args',
          '-p', 'source:=vehicle_imu', '-p', 'vehicle_imu_topic:=/test_vehicle/imu',
          '-p', 'start_time_s:=0.0', '-p', 'rate_hz:=200.0'],
         env=_environment(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from parallel_platform import experiments
-from parallel_platform.experiments import (best_lag, ExperimentSetup, figure6, figure7,
-                                           spectral_peak)
+from platform_apps import experiments
+from platform_apps.experiments import (best_lag, ExperimentSetup, figure6, figure7,
+                                       spectral_peak)
 from parallel_platform.kinematics import PlatformKinematics
 
 TARGET_MODE = 100.0  # rad/s

@@ -13,14 +13,17 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hinf_accel import cli, design, mseq, workflow
+from hinf_accel import design, mseq, workflow
 from hinf_accel.platform_plant import (axis_excitation, PlantSettings, SimulatedPlatformPlant,
                                        single_axis_experiments, washout)
-from hinf_accel.step_test import default_design_path, step_test
+from hinf_accel.design import default_design_path
 from hinf_reference import state_space_cost
 from parallel_platform.control import ReferenceRejected
+from parallel_platform.model import AXIS_NAMES
+from platform_apps import hinf_design as cli
+from platform_apps.step_test import step_test
 
-AXES = design.AXIS_NAMES
+AXES = AXIS_NAMES
 SETTINGS = workflow.ExperimentSettings()
 
 
@@ -241,7 +244,7 @@ def test_committed_design_file_meets_figure10_and_is_small(plant):
 
 
 def test_platform_experiments_command_runs_figure10(tmp_path, capsys):
-    from parallel_platform import experiments
+    from platform_apps import experiments
     assert experiments.main(['figure10', '--out', str(tmp_path)]) == 0
     output = capsys.readouterr().out
     assert (tmp_path / 'figure10_acceleration_feedback.png').stat().st_size > 10_000

@@ -15,9 +15,9 @@ import rclpy
 from sensor_msgs.msg import Imu, JointState
 import yaml
 
-from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import ParameterError, ParameterSpec
-from parallel_platform.nodes.stamps import StampedBuffer
+from platform_nodes import conversions, interface
+from platform_nodes.runtime import ParameterError, ParameterSpec
+from platform_nodes.stamps import StampedBuffer
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = interface.ACTUATOR_JOINT_NAMES
@@ -119,8 +119,8 @@ def _one_line_error(process, *fragments):
         assert fragment in lines[0], lines[0]
 
 
-CONTROL = 'parallel_platform.nodes.dynamics_control_node'
-FEEDBACK = 'hinf_accel.nodes.acceleration_feedback_node'
+CONTROL = 'platform_nodes.dynamics_control_node'
+FEEDBACK = 'platform_nodes.acceleration_feedback_node'
 
 
 @pytest.mark.parametrize('arguments, fragments', [

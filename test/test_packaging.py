@@ -72,12 +72,13 @@ def test_setup_py_matches_package_xml(setup_data):
     assert setup_data['name'] == pkg.name
     assert setup_data['version'] == pkg.version
     assert not [p for p in setup_data['packages'] if p == 'test' or p.startswith('test.')]
-    for top in ('parallel_platform', 'hinf_accel'):
+    for top in ('parallel_platform', 'hinf_accel', 'platform_apps', 'platform_nodes',
+                'platform_graph'):
         if (REPO / top / '__init__.py').is_file():
             assert top in setup_data['packages']
     scripts = _console_scripts(setup_data)
-    assert scripts.get('platform_experiments') == 'parallel_platform.experiments:main'
-    assert scripts.get('hinf_design') == 'hinf_accel.cli:main'
+    assert scripts.get('platform_experiments') == 'platform_apps.experiments:main'
+    assert scripts.get('hinf_design') == 'platform_apps.hinf_design:main'
     nodes = {'platform_simulator_node', 'motor_driver_node', 'dynamics_control_node',
              'acceleration_feedback_node', 'driving_simulator_node', 'rerun_logger_node',
              'platform_bringup'}

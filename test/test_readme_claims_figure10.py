@@ -1,6 +1,6 @@
 """The Figure 10 metric's definition, on a constructed signal with a known answer.
 
-``hinf_accel.step_test.step_test`` runs here on a stand-in plant whose
+``platform_apps.step_test.step_test`` runs here on a stand-in plant whose
 "IMU" reports, one control period late as the real plant's does, an exactly
 known heave acceleration: the ``G_D``-filtered reference (computed here in
 closed form, ``G_D = wd^2 / (s + wd)^2``, step response
@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from hinf_accel import design
-from hinf_accel.step_test import default_design_path, step_test
+from hinf_accel.design import default_design_path
+from platform_apps.step_test import step_test
 from parallel_platform.model import load_default_platform
 
 DT = 1e-3

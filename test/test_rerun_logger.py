@@ -19,12 +19,12 @@ from rclpy.executors import SingleThreadedExecutor
 import rerun_cli
 from sensor_msgs.msg import Imu, JointState
 
-from hinf_accel.step_test import desired_acceleration
+from hinf_accel.two_dof import desired_acceleration
 from parallel_platform.kinematics import PlatformKinematics
 from parallel_platform.model import load_default_platform
-from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.rerun_logger_node import AXES, RerunLoggerNode
-from parallel_platform.nodes.runtime import diagnostic_array, OK, parameter_overrides
+from platform_nodes import conversions, interface
+from platform_nodes.rerun_logger_node import AXES, RerunLoggerNode
+from platform_nodes.runtime import diagnostic_array, OK, parameter_overrides
 
 #: This file's own DDS domain (the suite's other tests use other ids).
 DOMAIN_ID = 83
@@ -47,7 +47,7 @@ def _environment():
 
 
 def _logger_command(*parameters, params_file=None):
-    command = [sys.executable, '-m', 'parallel_platform.nodes.rerun_logger_node', '--ros-args']
+    command = [sys.executable, '-m', 'platform_nodes.rerun_logger_node', '--ros-args']
     if params_file is not None:
         command += ['--params-file', str(params_file)]
     for parameter in parameters:

@@ -13,13 +13,13 @@ Blocks:
   ``test/test_readme_claims.py`` pins them against an independent reference).
 * ``stability``: the largest uniform natural frequency of the dynamic
   controller for which the linearised sampled loop is stable.
-* ``experiments`` and ``figure10``: ``python -m parallel_platform.experiments
+* ``experiments`` and ``figure10``: ``python -m platform_apps.experiments
   all --json`` (Figures 6 both ways, 7 and 10).
 * ``hinf_design`` and ``cross_coupling``: the committed design file
-  ``config/acceleration_feedback.yaml`` (written by ``hinf_accel.cli``) and
+  ``config/acceleration_feedback.yaml`` (written by ``platform_apps.hinf_design``) and
   the simulator's dominant mode.
 * ``hinf_runtime`` (only with ``--time-hinf-design``): wall time of a full
-  ``hinf_accel.cli`` run into a scratch folder (the committed design is not
+  ``platform_apps.hinf_design`` run into a scratch folder (the committed design is not
   touched).
 * ``bench_simulator``: ``bench/bench_simulator.py --json``.
 * ``bench_dynamic_control``: ``bench/bench_dynamic_control.py --cycles N
@@ -183,7 +183,7 @@ def stability_block():
 def experiments_document():
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / 'experiments.json'
-        _run(['-m', 'parallel_platform.experiments', 'all', '--out', str(ROOT / 'out'),
+        _run(['-m', 'platform_apps.experiments', 'all', '--out', str(ROOT / 'out'),
               '--json', str(path)])
         return json.loads(path.read_text())
 
@@ -296,14 +296,14 @@ def hinf_runtime_block():
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
         try:
-            _run(['-m', 'hinf_accel.cli', '--config', str(Path(folder) / 'design.yaml'),
+            _run(['-m', 'platform_apps.hinf_design', '--config', str(Path(folder) / 'design.yaml'),
                   '--out', str(Path(folder) / 'report'), '--quiet'])
         except Unavailable as error:
             if 'exited with 1' not in str(error):     # 1: written, spec not met everywhere
                 raise
         wall = time.perf_counter() - start
     minutes, seconds = divmod(round(wall), 60)
-    return (f'`.venv/bin/python -m hinf_accel.cli` took {minutes} min {seconds:02d} s '
+    return (f'`.venv/bin/python -m platform_apps.hinf_design` took {minutes} min {seconds:02d} s '
             f'({_machine(before, os.getloadavg()[0])}).')
 
 

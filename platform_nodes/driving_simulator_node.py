@@ -12,10 +12,10 @@ from parallel_platform.driving.sources import (make_source, SourceError, SourceS
                                                SOURCES, TELEMETRY_DECODERS)
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
-from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, OK,
-                                             ParameterError, ParameterSpec, Rejections,
-                                             run_node, sim_time_parameter, WARN)
+from platform_nodes import conversions, interface
+from platform_nodes.runtime import (declare_parameters, diagnostic_array, OK,
+                                    ParameterError, ParameterSpec, Rejections,
+                                    run_node, sim_time_parameter, WARN)
 
 PARAMETERS = (
     ParameterSpec('rate_hz', 1000.0, 'reference samples per second, the control rate [Hz]',

@@ -16,11 +16,11 @@ from hinf_accel.measurement import ImuMeasurement
 from parallel_platform.control import pose_error
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
-from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array,
-                                             OK, ParameterError, ParameterSpec, Rejections,
-                                             run_node, sim_time_parameter, WARN)
-from parallel_platform.nodes.stamps import StampedBuffer
+from platform_nodes import conversions, interface
+from platform_nodes.runtime import (declare_parameters, diagnostic_array,
+                                    OK, ParameterError, ParameterSpec, Rejections,
+                                    run_node, sim_time_parameter, WARN)
+from platform_nodes.stamps import StampedBuffer
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 from parallel_platform.simulator import load_simulator_config
 

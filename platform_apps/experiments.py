@@ -1,6 +1,6 @@
 """The seed's experiments (Figures 6, 7 and 10) on the simulated platform.
 
-Run ``python -m parallel_platform.experiments [figure6|figure7|figure10|all] [--out DIR]
+Run ``python -m platform_apps.experiments [figure6|figure7|figure10|all] [--out DIR]
 [--json PATH]`` (``make run``). Each experiment writes a PNG and the command
 prints a metrics table (and with ``--json`` writes the metrics as JSON, which
 ``tools/readme_report.py`` turns into the README's tables).
@@ -17,7 +17,7 @@ prints a metrics table (and with ``--json`` writes the metrics as JSON, which
 * Figure 10: the Figure 7 reference again, with the H-infinity acceleration
   feedback of ``config/acceleration_feedback.yaml`` (written by
   ``hinf_design``) in the loop, beside dynamic control alone
-  (:mod:`hinf_accel.step_test`).
+  (:mod:`platform_apps.step_test`).
 
 Both motions are centred on home (they start half their travel below it)
 so that they stay inside the +-0.15 m workspace.
@@ -31,19 +31,18 @@ import sys
 
 import numpy as np
 
-from parallel_platform.closed_loop import (build_controller, load_dynamic_control_config,
-                                           load_default_dynamic_control_config,
-                                           run_closed_loop, vertical_acceleration_steps)
+from hinf_accel.design import default_design_path
+from hinf_accel.platform_plant import SimulatedPlatformPlant
+from parallel_platform.closed_loop import (load_default_dynamic_control_config,
+                                           load_dynamic_control_config)
 from parallel_platform.model import load_default_platform, load_platform
-from parallel_platform.simulator import (load_default_simulator_config, load_simulator_config,
-                                         PlatformSimulator)
+from parallel_platform.simulator import load_default_simulator_config, load_simulator_config
+from platform_apps.plotting import headless_pyplot
+from platform_apps.step_runs import (ExperimentSetup, FIGURE6_DURATIONS, FIGURE6_LEVELS,
+                                     FIGURE7_DURATIONS, FIGURE7_LEVELS, run_step_experiment)
+from platform_apps.step_test import metrics_table as table10
+from platform_apps.step_test import plot_figure10, step_test
 
-FIGURE6_LEVELS = (10.0, -10.0)      # m/s^2
-FIGURE6_DURATIONS = (0.1, 0.1)      # s
-FIGURE7_LEVELS = (5.0, -5.0)
-FIGURE7_DURATIONS = (0.2, 0.2)
-REST_BEFORE = 0.3                   # s at rest under control before the first step
-REST_AFTER = 0.5                    # s holding after the last step
 SPECTRUM_BAND = (30.0, 1000.0)      # rad/s searched for the vibration peak
 MAX_LAG = 0.3                       # s, largest lag searched
 
@@ -176,28 +175,6 @@ def acceleration_metrics(record, simulator_config, gravity, start_index, dominan
 
 
 @dataclass(frozen=True)
-class ExperimentSetup:
-    """What every experiment runs on.
-
-    Attributes
-    ----------
-    platform : parallel_platform.model.PlatformModel
-    simulator_config : parallel_platform.simulator.SimulatorConfig
-    control_config : parallel_platform.closed_loop.DynamicControlConfig
-    """
-
-    platform: object
-    simulator_config: object
-    control_config: object
-
-    @classmethod
-    def default(cls):
-        """The YAML files in ``config/``."""
-        return cls(load_default_platform(), load_default_simulator_config(),
-                   load_default_dynamic_control_config())
-
-
-@dataclass(frozen=True)
 class Figure6Result:
     """Records and metrics of the Figure 6 experiment (keys ``'pd'`` and ``'dynamic'``)."""
 
@@ -219,27 +196,6 @@ class Figure7Result:
     start_index: int
     dominant_mode: object
     imu_acceleration: np.ndarray
-
-
-def _centred_start(platform, levels, durations):
-    """Start below home by half the travel of the acceleration steps."""
-    velocity, height = 0.0, 0.0
-    for level, duration in zip(levels, durations):
-        height += velocity * duration + 0.5 * level * duration ** 2
-        velocity += level * duration
-    return platform.home_position - np.array([0.0, 0.0, 0.5 * height])
-
-
-def run_step_experiment(setup, levels, durations, kind):
-    """One heave acceleration-step run from rest; returns (record, start index, simulator)."""
-    rate = setup.control_config.rate
-    start = _centred_start(setup.platform, levels, durations)
-    reference = vertical_acceleration_steps(levels, durations, rate, start,
-                                            rest_before=REST_BEFORE, rest_after=REST_AFTER)
-    simulator = PlatformSimulator(setup.platform, setup.simulator_config, position=start)
-    controller = build_controller(setup.platform, setup.control_config, kind)
-    record = run_closed_loop(simulator, controller, reference)
-    return record, int(round(REST_BEFORE * rate)), simulator
 
 
 def figure6(setup):
@@ -275,25 +231,13 @@ def figure10(setup, design_path=None):
 
     Returns
     -------
-    hinf_accel.step_test.StepTestResult
+    platform_apps.step_test.StepTestResult
     """
-    # Imported here: parallel_platform itself does not depend on hinf_accel.
-    from hinf_accel.platform_plant import SimulatedPlatformPlant
-    from hinf_accel.step_test import step_test
-
     plant = SimulatedPlatformPlant(setup.platform, setup.simulator_config, setup.control_config)
     return step_test(plant, design_path)
 
 
 # -- plots and table -------------------------------------------------------------------------
-
-
-def headless_pyplot():
-    """``matplotlib.pyplot`` on the file-only Agg backend (imported on first use)."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
 
 
 def plot_figure6(result, path):
@@ -463,9 +407,6 @@ def main(argv=None):
         print(f'wrote {path}')
     figure10_result = None
     if arguments.experiment in ('figure10', 'all'):
-        from hinf_accel.step_test import default_design_path, metrics_table as table10
-        from hinf_accel.step_test import plot_figure10
-
         design_path = arguments.design or default_design_path()
         if design_path.is_file():
             figure10_result = figure10(setup, design_path)

@@ -17,7 +17,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from parallel_platform.config import ConfigError
-from parallel_platform.nodes.conversions import MessageRejected, time_msg
+from platform_nodes.conversions import MessageRejected, time_msg
 
 #: Diagnostic levels.
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR

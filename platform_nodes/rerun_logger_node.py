@@ -26,10 +26,10 @@ from parallel_platform.kinematics import PlatformKinematics
 from parallel_platform.loop_statistics import SampleWindow
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
-from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, guarded,
-                                             OK, ParameterError, ParameterSpec, Rejections,
-                                             run_node, sim_time_parameter, WARN)
+from platform_nodes import conversions, interface
+from platform_nodes.runtime import (declare_parameters, diagnostic_array, guarded,
+                                    OK, ParameterError, ParameterSpec, Rejections,
+                                    run_node, sim_time_parameter, WARN)
 
 #: Axis names of a 6-vector (README conventions), also the plot entity names.
 AXES = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
@@ -138,13 +138,13 @@ def _entity_name(text):
 class RerunLoggerNode(Node):
     """Subscribes to the documented topics and logs them to Rerun on the ``ros_time`` timeline.
 
-    Every callback only converts its message (`parallel_platform.nodes.conversions`)
+    Every callback only converts its message (`platform_nodes.conversions`)
     and appends a row to a buffer, every ``decimation``-th sample of a stream;
     steady-clock timers send the buffers as columns (``flush_period_s``) and
     the newest 3D scene (``scene_rate_hz``), so the 3D view follows live.
     The reference acceleration is filtered by ``G_D`` on every sample (the
     filter must see all of them), so that the G_D reference is plotted next
-    to the measured acceleration exactly as ``hinf_accel.step_test`` computes it.
+    to the measured acceleration exactly as ``platform_apps.step_test`` computes it.
 
     Entity paths (base frame ``world/platform``, z up, m; accelerations in
     base-frame axes, m/s^2 and rad/s^2):

@@ -21,26 +21,19 @@ at ``t_k`` is the one of ``t_k-1``):
 """
 
 import dataclasses
-from pathlib import Path
 
-import control
 import numpy as np
 
 from hinf_accel import design, two_dof
 from hinf_accel.platform_plant import SimulatedPlatformPlant
-from parallel_platform import experiments
 from parallel_platform.closed_loop import vertical_acceleration_steps
-from parallel_platform.config import default_config_dir
 from parallel_platform.model import AXIS_NAMES, HEAVE
+from platform_apps import step_runs
+from platform_apps.plotting import headless_pyplot
 
 #: Band around the dominant mode in which the vibration is measured, as
 #: fractions of its frequency.
 VIBRATION_BAND = (0.7, 1.3)
-
-
-def default_design_path():
-    """``config/acceleration_feedback.yaml`` (installed share folder, else the source tree)."""
-    return Path(default_config_dir()) / 'acceleration_feedback.yaml'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,29 +74,6 @@ class StepTestResult:
     design_created: str
 
 
-def desired_acceleration(reference, dt, bandwidths):
-    """Reference filtered by ``G_D`` per axis (zero-order-hold equivalent, from rest).
-
-    Parameters
-    ----------
-    reference : ndarray, shape (n, 6)
-        Reference acceleration.
-    dt : float
-        Sampling period, s.
-    bandwidths : sequence of float
-        ``G_D`` bandwidth per axis, rad/s.
-
-    Returns
-    -------
-    ndarray, shape (n, 6)
-    """
-    out = np.empty_like(reference, dtype=float)
-    for axis, bandwidth in enumerate(bandwidths):
-        system = control.c2d(control.ss(two_dof.desired_response(bandwidth)), dt)
-        out[:, axis] = np.ravel(control.forced_response(system, U=reference[:, axis]).outputs)
-    return out
-
-
 def band_power_db(signal_, dt, band):
     """Mean square of ``signal_`` within ``band`` (rad/s), dB re 1 unit^2.
 
@@ -132,8 +102,8 @@ def _case_metrics(measured, desired, dt, band):
             'max_cross_axis': float(np.max(np.delete(others, HEAVE)))}
 
 
-def step_test(plant=None, design_file=None, levels=experiments.FIGURE7_LEVELS,
-              durations=experiments.FIGURE7_DURATIONS):
+def step_test(plant=None, design_file=None, levels=step_runs.FIGURE7_LEVELS,
+              durations=step_runs.FIGURE7_DURATIONS):
     """Run the step test with and without acceleration feedback.
 
     Parameters
@@ -152,17 +122,17 @@ def step_test(plant=None, design_file=None, levels=experiments.FIGURE7_LEVELS,
     """
     plant = plant or SimulatedPlatformPlant()
     if design_file is None:
-        design_file = default_design_path()
+        design_file = design.default_design_path()
     if not isinstance(design_file, design.DesignFile):
         design_file = design.load_design(design_file)
     dt = plant.dt
     if abs(design_file.dt - dt) > 1e-12:
         raise ValueError(f'design is for dt={design_file.dt}, the plant runs at {dt}')
-    start = experiments._centred_start(plant.platform, levels, durations)
+    start = step_runs.centred_start(plant.platform, levels, durations)
     plant = plant.with_start(start)
     trajectory = vertical_acceleration_steps(levels, durations, 1.0 / dt, start,
-                                             rest_before=experiments.REST_BEFORE,
-                                             rest_after=experiments.REST_AFTER)
+                                             rest_before=step_runs.REST_BEFORE,
+                                             rest_after=step_runs.REST_AFTER)
     reference = trajectory.acceleration
     bandwidths = [float(chain[-1].raw['desired_bandwidth']) if chain
                   else two_dof.DESIRED_BANDWIDTH for chain in design_file.axes]
@@ -171,8 +141,8 @@ def step_test(plant=None, design_file=None, levels=experiments.FIGURE7_LEVELS,
     mode = plant.dominant_mode()
     mode_frequency = mode.frequency if mode is not None else two_dof.DESIRED_BANDWIDTH
     band = (VIBRATION_BAND[0] * mode_frequency, VIBRATION_BAND[1] * mode_frequency)
-    first_step = int(round(experiments.REST_BEFORE / dt))
-    desired = desired_acceleration(reference, dt, bandwidths)
+    first_step = int(round(step_runs.REST_BEFORE / dt))
+    desired = two_dof.desired_acceleration(reference, dt, bandwidths)
     measured, metrics = {}, {}
     for name, record in records.items():
         shift = int(round(np.median(record.time - record.measurement_time) / dt))
@@ -195,7 +165,7 @@ def step_test(plant=None, design_file=None, levels=experiments.FIGURE7_LEVELS,
 
 def plot_figure10(result, path):
     """Heave acceleration with and without feedback over the reference and ``G_D`` reference."""
-    plt = experiments.headless_pyplot()
+    plt = headless_pyplot()
     figure, (top, middle, bottom) = plt.subplots(3, 1, figsize=(7.5, 9.0), sharex=True)
     time = result.time
     metrics = result.metrics

@@ -93,9 +93,8 @@ def run_chain(specific_force, angular_velocity, preset='road_car', plant=None,
     -------
     ChainRecord
     """
-    from hinf_accel.design import load_design
+    from hinf_accel.design import default_design_path, load_design
     from hinf_accel.platform_plant import SimulatedPlatformPlant
-    from hinf_accel.step_test import default_design_path
 
     plant = plant or SimulatedPlatformPlant()
     dt = plant.dt
@@ -323,7 +322,7 @@ def frequency_table(responses):
 
 def plot_scenario(result, path):
     """Vehicle, cue and platform signals of one scenario, six panels."""
-    from parallel_platform.experiments import headless_pyplot
+    from platform_apps.plotting import headless_pyplot
     plt = headless_pyplot()
     record = result['record']
     figure, axes = plt.subplots(3, 2, figsize=(11.0, 8.0), sharex=True)
@@ -354,7 +353,7 @@ def plot_scenario(result, path):
 
 def plot_frequency_responses(responses, path):
     """Bode-style gain and phase per axis at the OMCT frequencies."""
-    from parallel_platform.experiments import headless_pyplot
+    from platform_apps.plotting import headless_pyplot
     plt = headless_pyplot()
     figure, axes = plt.subplots(2, 1, figsize=(8.0, 7.0), sharex=True)
     for index, response in enumerate(responses):

@@ -12,10 +12,10 @@ from parallel_platform.drive import DriveState, load_drive_limits, MotorDrive
 from parallel_platform.loop_statistics import SampleWindow
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
-from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
-                                             OK, ParameterSpec, Rejections, run_node,
-                                             sim_time_parameter, WARN)
+from platform_nodes import conversions, interface
+from platform_nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
+                                    OK, ParameterSpec, Rejections, run_node,
+                                    sim_time_parameter, WARN)
 
 PARAMETERS = (
     ParameterSpec('rate_hz', 1000.0, 'control rate [Hz]', bounds=(50.0, 2000.0)),

@@ -14,10 +14,10 @@ from std_msgs.msg import Bool
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
-from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array,
-                                             OK, ParameterError, ParameterSpec, Rejections,
-                                             run_node, WARN)
+from platform_nodes import conversions, interface
+from platform_nodes.runtime import (declare_parameters, diagnostic_array,
+                                    OK, ParameterError, ParameterSpec, Rejections,
+                                    run_node, WARN)
 from parallel_platform.simulator import load_simulator_config, PlatformSimulator
 
 PARAMETERS = (

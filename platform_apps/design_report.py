@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 
 from hinf_accel import identification, two_dof, weights
-from parallel_platform.model import AXIS_NAMES
 from hinf_accel.frequency import log_grid, response
-from parallel_platform.experiments import headless_pyplot
+from parallel_platform.model import AXIS_NAMES
+from platform_apps.plotting import headless_pyplot
 
 UNITS = ('m/s^2', 'm/s^2', 'm/s^2', 'rad/s^2', 'rad/s^2', 'rad/s^2')
 

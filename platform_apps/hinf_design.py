@@ -95,8 +95,9 @@ def _default_jobs():
 
 
 def _write_outputs(result, arguments, experiments=None):
-    from hinf_accel import report, workflow
-    from hinf_accel.step_test import default_design_path
+    from hinf_accel import workflow
+    from hinf_accel.design import default_design_path
+    from platform_apps import design_report as report
 
     config = arguments.config or default_design_path()
     if any(result.stages):
@@ -127,7 +128,8 @@ def _coupling_text(coupling):
 
 
 def _run_identify(arguments, settings, jobs, quiet):
-    from hinf_accel import identification, platform_plant, report, workflow
+    from hinf_accel import identification, platform_plant, workflow
+    from platform_apps import design_report as report
     from parallel_platform.model import AXIS_NAMES
 
     plant = platform_plant.SimulatedPlatformPlant()

@@ -11,21 +11,20 @@ import pinocchio as pin
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from parallel_platform import dynamics
 from parallel_platform.closed_loop import load_dynamic_control_config
+from parallel_platform.config import default_config_dir
 from parallel_platform.control import DesiredState
 from parallel_platform.guards import (ForwardKinematicsHold, is_from_future, is_stale,
                                       load_guard_config, WorkspaceGuard)
 from parallel_platform.kinematics import KinematicsError
-from parallel_platform.leg_executors import build_dynamic_controller
+from parallel_platform.leg_executors import build_dynamic_controller, LEG_EXECUTORS
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import load_platform
-from parallel_platform.config import default_config_dir
-from parallel_platform.nodes import conversions, interface
-from parallel_platform.nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
-                                             OK, ParameterError, ParameterSpec,
-                                             Rejections, run_node, sim_time_parameter, WARN)
-from parallel_platform.nodes.stamps import StampedBuffer
+from platform_nodes import conversions, interface
+from platform_nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
+                                    OK, ParameterError, ParameterSpec,
+                                    Rejections, run_node, sim_time_parameter, WARN)
+from platform_nodes.stamps import StampedBuffer
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 
 PARAMETERS = (
@@ -35,7 +34,7 @@ PARAMETERS = (
     ParameterSpec('control_file', '', 'gains YAML; empty: config/dynamic_control.yaml'),
     ParameterSpec('executor', 'auto', 'leg executor of the inverse dynamics; auto: the '
                   'fastest of serial, fused and pool by a short timed trial at start-up',
-                  choices=dynamics.LEG_EXECUTORS),
+                  choices=LEG_EXECUTORS),
     ParameterSpec('acceleration_source', 'feedback', 'feedback: integrate '
                   f'{interface.ACCEL_COMMAND} into the pose and twist reference; reference: '
                   'follow the reference pose, twist and acceleration directly',

@@ -12,8 +12,9 @@ import numpy as np
 import pinocchio as pin
 
 from parallel_platform.driving import scenarios as scenario_files
-from parallel_platform.driving.cueing import (ClassicalWashout, load_cueing_config,
-                                              STANDARD_GRAVITY)
+from parallel_platform.driving.cueing import ClassicalWashout
+from parallel_platform.driving.cueing_config import load_cueing_config
+from parallel_platform.driving.motion import STANDARD_GRAVITY
 from parallel_platform.model import AXIS_NAMES
 
 #: ICAO 9625 objective motion cueing test frequencies [rad/s].

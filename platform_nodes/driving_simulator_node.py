@@ -6,7 +6,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
-from parallel_platform.driving.cueing import VehicleMotion
+from parallel_platform.driving.motion import VehicleMotion
 from parallel_platform.driving.profiles import PROFILES
 from parallel_platform.driving.sources import (make_source, SourceError, SourceSettings,
                                                SOURCES, TELEMETRY_DECODERS)

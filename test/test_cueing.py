@@ -10,8 +10,9 @@ import yaml
 
 from parallel_platform.control import check_reference, pose_error
 from parallel_platform.driving import scenarios
-from parallel_platform.driving.cueing import (ClassicalWashout, cueing_config_from_dict,
-                                              load_cueing_config, preset_names)
+from parallel_platform.driving.cueing import ClassicalWashout
+from parallel_platform.driving.cueing_config import (cueing_config_from_dict, load_cueing_config,
+                                                     preset_names)
 from parallel_platform.dynamics import build_leg_chains
 from parallel_platform.model import load_default_platform
 from parallel_platform.config import ConfigError, default_config_dir

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from parallel_platform.driving.cueing import STANDARD_GRAVITY
+from parallel_platform.driving.motion import STANDARD_GRAVITY
 from platform_apps.cueing_quality import agreement, SIGNAL_FLOOR
 from parallel_platform.driving.scenarios import load_built_in
 from parallel_platform.driving.sources import make_source, SourceSettings, write_pcap

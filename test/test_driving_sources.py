@@ -8,8 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from parallel_platform.driving.cueing import (ClassicalWashout, load_cueing_config,
-                                              neutral_motion, STANDARD_GRAVITY, VehicleMotion)
+from parallel_platform.driving.cueing import ClassicalWashout
+from parallel_platform.driving.cueing_config import load_cueing_config
+from parallel_platform.driving.motion import neutral_motion, STANDARD_GRAVITY, VehicleMotion
 from parallel_platform.driving.profiles import make_profile
 from parallel_platform.driving.scenarios import load_built_in
 from parallel_platform.driving.sources import (make_source, read_pcap, SourceError,

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from parallel_platform.driving.cueing import STANDARD_GRAVITY as G
+from parallel_platform.driving.motion import STANDARD_GRAVITY as G
 from parallel_platform.driving.telemetry import (BeamNGMotionSimDecoder, F1MotionDecoder,
                                                  make_decoder, OutSimDecoder, PacketError,
                                                  TelemetryReceiver)

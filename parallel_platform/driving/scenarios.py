@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from parallel_platform.driving.cueing import STANDARD_GRAVITY, VehicleMotion
+from parallel_platform.driving.motion import STANDARD_GRAVITY, VehicleMotion
 from parallel_platform.config import ConfigError, default_config_dir
 
 #: Column names of a scenario CSV file (header row required), in order.
@@ -58,7 +58,7 @@ class Scenario:
 
         Returns
         -------
-        parallel_platform.driving.cueing.VehicleMotion
+        parallel_platform.driving.motion.VehicleMotion
         """
         values = self._interpolate(np.array([float(time)]))[0]
         return VehicleMotion(values[:3].copy(), values[3:].copy())

@@ -11,8 +11,9 @@ from typing import Protocol
 
 import numpy as np
 
-from parallel_platform.driving.cueing import (ClassicalWashout, load_cueing_config,
-                                              neutral_motion, VehicleMotion)
+from parallel_platform.driving.cueing import ClassicalWashout
+from parallel_platform.driving.cueing_config import load_cueing_config
+from parallel_platform.driving.motion import neutral_motion, VehicleMotion
 from parallel_platform.driving.profiles import make_profile, PROFILES
 from parallel_platform.driving.scenarios import resolve_scenario
 from parallel_platform.driving.telemetry import DECODERS, make_decoder, TelemetryReceiver

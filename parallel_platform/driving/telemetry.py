@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 
-from parallel_platform.driving.cueing import neutral_motion, STANDARD_GRAVITY, VehicleMotion
+from parallel_platform.driving.motion import neutral_motion, STANDARD_GRAVITY, VehicleMotion
 
 #: Largest datagram read [bytes]; every supported packet is far smaller.
 MAX_DATAGRAM = 2048
@@ -373,7 +373,7 @@ class TelemetryReceiver:
 
         Returns
         -------
-        parallel_platform.driving.cueing.VehicleMotion
+        parallel_platform.driving.motion.VehicleMotion
             The latest decoded motion, blended with neutral by :attr:`weight`.
         """
         self._drain(now)

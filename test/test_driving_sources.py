@@ -11,10 +11,10 @@ import pytest
 from parallel_platform.driving.cueing import ClassicalWashout
 from parallel_platform.driving.cueing_config import load_cueing_config
 from parallel_platform.driving.motion import neutral_motion, STANDARD_GRAVITY, VehicleMotion
+from parallel_platform.driving.pcap import read_pcap, write_pcap
 from parallel_platform.driving.profiles import make_profile
 from parallel_platform.driving.scenarios import load_built_in
-from parallel_platform.driving.sources import (make_source, read_pcap, SourceError,
-                                               SourceSettings, write_pcap)
+from parallel_platform.driving.sources import make_source, SourceError, SourceSettings
 from parallel_platform.model import load_default_platform
 from test_telemetry import beamng_packet, outsim_packet
 

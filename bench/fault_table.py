@@ -23,9 +23,8 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from parallel_platform.closed_loop import (build_controller,
-                                           load_default_dynamic_control_config,
-                                           sine_trajectory)
+from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
+from parallel_platform.trajectories import sine_trajectory
 from parallel_platform.control import DesiredState
 from parallel_platform.drive import DriveState, load_default_drive_limits, MotorDrive
 from parallel_platform.guards import (ForwardKinematicsHold, load_default_guard_config,

@@ -24,7 +24,7 @@ The measurement ``y``:
   at rest before the record (a tare, as any real accelerometer gets), turned
   into the base frame with the forward-kinematics orientation of the
   controller (not the simulator's true pose) and with gravity removed
-  (`parallel_platform.closed_loop.imu_acceleration_in_base`);
+  (`parallel_platform.measurement.imu_acceleration_in_base`);
 * angular axes: the gyro rate in the base frame (same orientation),
   differentiated by a backward difference and low-passed by a second-order
   Butterworth filter (`PlantSettings.angular_filter_frequency`, 300 rad/s:
@@ -77,12 +77,13 @@ import sys
 import numpy as np
 
 from hinf_accel import identification, mseq, synthesis
-from parallel_platform.model import AXIS_NAMES
-from hinf_accel.measurement import ImuMeasurement
-from parallel_platform.closed_loop import build_controller, load_default_dynamic_control_config
 from parallel_platform.control import check_reference, DesiredState, pose_error
-from parallel_platform.model import load_default_platform
-from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
+from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
+from parallel_platform.lockstep import control_substeps, run_lockstep
+from parallel_platform.measurement import ImuMeasurement
+from parallel_platform.model import AXIS_NAMES, load_default_platform
+from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
+                                         ReferenceIntegratorConfig)
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
 
 #: Default M-sequence levels per axis for identification: m/s^2 (surge, sway,
@@ -190,7 +191,7 @@ class SimulatedPlatformPlant:
         ``config/platform.yaml`` by default.
     simulator_config : parallel_platform.simulator.SimulatorConfig, optional
         ``config/simulator.yaml`` by default.
-    control_config : parallel_platform.closed_loop.DynamicControlConfig, optional
+    control_config : parallel_platform.control_config.DynamicControlConfig, optional
         ``config/dynamic_control.yaml`` by default.
     settings : PlantSettings, optional
         Anchor, angular filter, rest and tare.
@@ -216,11 +217,7 @@ class SimulatedPlatformPlant:
                                else np.asarray(start_position, dtype=float))
         self.start_rotation = (np.eye(3) if start_rotation is None
                                else np.asarray(start_rotation, dtype=float))
-        substeps = self.control_config.period * self.simulator_config.rate
-        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
-            raise ValueError(f'simulator rate {self.simulator_config.rate} Hz is not a '
-                             f'multiple of the control rate {self.control_config.rate} Hz')
-        self._substeps = int(round(substeps))
+        control_substeps(self.control_config.period, self.simulator_config.rate)
         self._simulator = None
 
     def __getstate__(self):
@@ -287,97 +284,123 @@ class SimulatedPlatformPlant:
         reference = np.atleast_2d(np.asarray(reference, dtype=float))
         if reference.ndim != 2 or reference.shape[1] != 6:
             raise ValueError(f'reference must have shape (n, 6), got {reference.shape}')
-        settings = self.settings
-        platform = self.platform
         simulator = self.simulator()
         simulator.reset(self.start_position, self.start_rotation)
-        controller = build_controller(platform, self.control_config)
+        controller = build_controller(self.platform, self.control_config)
         controller.reset(simulator.encoder_angles(), self.start_position, self.start_rotation)
         measurement = ImuMeasurement.from_simulator_config(
-            self.simulator_config, platform.gravity, settings.angular_filter_frequency)
+            self.simulator_config, self.platform.gravity, self.settings.angular_filter_frequency)
+        rest = _AtRest(DesiredState(self.start_position, self.start_rotation), measurement,
+                       self.settings, int(round(self.settings.rest_time / period)))
+        run_lockstep(simulator, controller, rest.periods, rest)
+        online = _OnlineLoop(self, simulator, measurement, reference, compensator,
+                             rest.finish(simulator.time))
+        run_lockstep(simulator, controller, len(reference), online)
+        return PlantRecord(time=np.arange(len(reference)) * period, reference=reference.copy(),
+                           accelerometer_offset=measurement.offset.copy(), dt=period,
+                           **online.series)
+
+
+class _AtRest:
+    """`run_lockstep` hook: hold the start pose, tare the accelerometer over the last 80 %."""
+
+    def __init__(self, hold, measurement, settings, periods):
+        self.hold, self.measurement, self.settings, self.periods = (hold, measurement, settings,
+                                                                    periods)
+        self.tare_from = periods // 5
+        self.last_time = -np.inf
+        self.latest = np.zeros(6)
+        self.sample = self.rotation = None
+
+    def desired(self, index, angles):
+        return self.hold
+
+    def observe(self, index, output, outcome):
+        sample = self.sample = outcome.imu
+        self.rotation = output.rotation
+        if sample.time > self.last_time:
+            self.last_time = sample.time
+            if self.settings.tare_accelerometer and index >= self.tare_from:
+                self.measurement.collect_tare(sample.specific_force, output.rotation)
+            self.latest = self.measurement.update(sample.specific_force, sample.angular_velocity,
+                                                  output.rotation)
+
+    def finish(self, now):
+        """Apply the tare; the latest measurement, its time from ``now`` [s] and sample time."""
+        if self.settings.tare_accelerometer and self.periods:
+            self.measurement.finish_tare()
+            self.latest[:3] = self.measurement.linear(
+                self.sample.specific_force, self.sample.angular_velocity, self.rotation)
+        return self.latest, self.last_time - now, self.last_time
+
+
+class _OnlineLoop:
+    """`run_lockstep` hook of one record: anchor, compensator and integrated pose reference.
+
+    Period ``k``: ``r'_k = r_k + alpha_k``, ``u_k = K_hat(r'_k, y_k)`` (``u_k =
+    r'_k`` without a compensator), the pose reference integrated from ``u``
+    and checked against the workspace; after the period, the IMU sample of
+    ``t_k`` becomes ``y_{k+1}``.
+    """
+
+    NAMES = ('loop_reference', 'command', 'measured', 'true_acceleration', 'pose_offset',
+             'reference_pose_offset', 'motor_torques')
+
+    def __init__(self, plant, simulator, measurement, reference, compensator, latest):
+        self.plant, self.simulator, self.measurement = plant, simulator, measurement
+        self.reference, self.compensator = reference, compensator
+        self.latest, self.latest_time, self.last_time = latest
+        period = plant.dt
         integrator_config = ReferenceIntegratorConfig(period)
-        user = ReferenceIntegrator(integrator_config, self.start_position, self.start_rotation)
-        commanded = ReferenceIntegrator(integrator_config, self.start_position,
-                                        self.start_rotation)
-        home = platform.home_position
-        anchor = settings.anchor_frequency
-
-        hold = DesiredState(self.start_position, self.start_rotation)
-        last_time = -np.inf
-        latest = np.zeros(6)
-        rest_steps = int(round(settings.rest_time / period))
-        tare_from = rest_steps // 5
-        for step in range(rest_steps):
-            output = controller.update(simulator.encoder_angles(), hold)
-            self._advance(simulator, output.actuator_torques)
-            sample = simulator.imu_sample()
-            if sample.time > last_time:
-                last_time = sample.time
-                if settings.tare_accelerometer and step >= tare_from:
-                    measurement.collect_tare(sample.specific_force, output.rotation)
-                latest = measurement.update(sample.specific_force, sample.angular_velocity,
-                                            output.rotation)
-        if settings.tare_accelerometer and rest_steps:
-            measurement.finish_tare()
-            latest[:3] = measurement.linear(sample.specific_force, sample.angular_velocity,
-                                            output.rotation)
-        latest_time = last_time - simulator.time
-
+        self.user = ReferenceIntegrator(integrator_config, plant.start_position,
+                                        plant.start_rotation)
+        self.commanded = ReferenceIntegrator(integrator_config, plant.start_position,
+                                             plant.start_rotation)
         count = len(reference)
-        out = {name: np.zeros((count, 6)) for name in (
-            'loop_reference', 'command', 'measured', 'true_acceleration', 'pose_offset',
-            'reference_pose_offset', 'motor_torques')}
-        measurement_time = np.zeros(count)
-        fresh_flags = np.zeros(count, dtype=bool)
-        fresh = True
-        start_time = simulator.time
-        for k in range(count):
-            loop_reference = reference[k]
-            if anchor > 0.0:
-                loop_reference = loop_reference + (
-                    anchor ** 2 * pose_error(user.position, user.rotation,
-                                             commanded.position, commanded.rotation)
-                    + 2.0 * anchor * (user.twist - commanded.twist))
-            if compensator is None:
-                command = loop_reference
-            else:
-                command = np.asarray(compensator.step(loop_reference, latest, fresh),
-                                     dtype=float)
-            out['measured'][k] = latest
-            measurement_time[k] = latest_time
-            fresh_flags[k] = fresh
-            out['loop_reference'][k] = loop_reference
-            out['command'][k] = command
-            user.step(reference[k])
-            desired = commanded.step(command)
-            if settings.check_workspace:
-                check_reference(platform, desired)
-            out['reference_pose_offset'][k] = pose_error(desired.position, desired.rotation,
-                                                         home, np.eye(3))
-            position, rotation = simulator.endplate_pose()
-            out['pose_offset'][k] = pose_error(position, rotation, home, np.eye(3))
-            output = controller.update(simulator.encoder_angles(), desired)
-            out['motor_torques'][k] = output.actuator_torques
-            out['true_acceleration'][k] = self._advance(simulator, output.actuator_torques)
-            sample = simulator.imu_sample()
-            fresh = sample.time > last_time
-            if fresh:
-                last_time = sample.time
-                latest = measurement.update(sample.specific_force, sample.angular_velocity,
-                                            output.rotation)
-                latest_time = sample.time - start_time
-        return PlantRecord(time=np.arange(count) * period, reference=reference.copy(),
-                           measurement_time=measurement_time, fresh=fresh_flags,
-                           accelerometer_offset=measurement.offset.copy(), dt=period, **out)
+        self.series = {name: np.zeros((count, 6)) for name in self.NAMES}
+        self.series['measurement_time'] = np.zeros(count)
+        self.series['fresh'] = np.zeros(count, dtype=bool)
+        self.fresh = True
+        self.start_time = simulator.time
 
-    def _advance(self, simulator, torques):
-        """Command and integrate one control period; true acceleration at its start."""
-        simulator.command(torques)
-        simulator.step()
-        acceleration = simulator.acceleration.copy()
-        for _ in range(self._substeps - 1):
-            simulator.step()
-        return acceleration
+    def desired(self, k, angles):
+        plant, series, user, commanded = self.plant, self.series, self.user, self.commanded
+        anchor = plant.settings.anchor_frequency
+        loop_reference = self.reference[k]
+        if anchor > 0.0:
+            loop_reference = loop_reference + anchor_acceleration(
+                anchor, user.position, user.rotation, user.twist, commanded)
+        if self.compensator is None:
+            command = loop_reference
+        else:
+            command = np.asarray(self.compensator.step(loop_reference, self.latest, self.fresh),
+                                 dtype=float)
+        series['measured'][k] = self.latest
+        series['measurement_time'][k] = self.latest_time
+        series['fresh'][k] = self.fresh
+        series['loop_reference'][k] = loop_reference
+        series['command'][k] = command
+        user.step(self.reference[k])
+        desired = commanded.step(command)
+        if plant.settings.check_workspace:
+            check_reference(plant.platform, desired)
+        home = plant.platform.home_position
+        series['reference_pose_offset'][k] = pose_error(desired.position, desired.rotation,
+                                                        home, np.eye(3))
+        position, rotation = self.simulator.endplate_pose()
+        series['pose_offset'][k] = pose_error(position, rotation, home, np.eye(3))
+        return desired
+
+    def observe(self, k, output, outcome):
+        self.series['motor_torques'][k] = output.actuator_torques
+        self.series['true_acceleration'][k] = outcome.true_acceleration
+        sample = outcome.imu
+        self.fresh = sample.time > self.last_time
+        if self.fresh:
+            self.last_time = sample.time
+            self.latest = self.measurement.update(sample.specific_force,
+                                                  sample.angular_velocity, output.rotation)
+            self.latest_time = sample.time - self.start_time
 
 
 # --------------------------------------------------------------------------

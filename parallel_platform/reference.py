@@ -19,6 +19,34 @@ import pinocchio as pin
 from parallel_platform.control import DesiredState, pose_error
 
 
+def anchor_acceleration(frequency, position, rotation, twist, integrator):
+    """The anchor ``alpha``: a critically damped pull of an integrator towards a pose and twist.
+
+    ``alpha = w^2 e + 2 w (v - v_i)``, ``e`` the pose error of the
+    integrator's pose against ``(position, rotation)`` (base-frame axes) and
+    ``v - v_i`` the twist error: added to the acceleration the integrator
+    integrates, its pose follows the target below ``w`` and the acceleration
+    passes through above it.
+
+    Parameters
+    ----------
+    frequency : float
+        Natural frequency ``w`` of the pull [rad/s].
+    position, rotation, twist : numpy.ndarray
+        Target pose (base frame) and twist ``[v, w]`` [m, -, m/s, rad/s].
+    integrator : ReferenceIntegrator
+        The integrator pulled.
+
+    Returns
+    -------
+    numpy.ndarray, shape (6,)
+        ``alpha`` [m/s^2, rad/s^2].
+    """
+    return (frequency ** 2 * pose_error(position, rotation, integrator.position,
+                                        integrator.rotation)
+            + 2.0 * frequency * (twist - integrator.twist))
+
+
 @dataclass(frozen=True)
 class ReferenceIntegratorConfig:
     """Settings of :class:`ReferenceIntegrator`.

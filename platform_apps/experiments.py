@@ -33,8 +33,8 @@ import numpy as np
 
 from hinf_accel.design import default_design_path
 from hinf_accel.platform_plant import SimulatedPlatformPlant
-from parallel_platform.closed_loop import (load_default_dynamic_control_config,
-                                           load_dynamic_control_config)
+from parallel_platform.control_config import (load_default_dynamic_control_config,
+                                              load_dynamic_control_config)
 from parallel_platform.model import load_default_platform, load_platform
 from parallel_platform.simulator import load_default_simulator_config, load_simulator_config
 from platform_apps.plotting import headless_pyplot

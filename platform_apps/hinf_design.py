@@ -173,7 +173,7 @@ def _plant(rate):
         return SimulatedPlatformPlant()
     import dataclasses
 
-    from parallel_platform.closed_loop import load_default_dynamic_control_config
+    from parallel_platform.control_config import load_default_dynamic_control_config
     from parallel_platform.simulator import load_default_simulator_config
     control = dataclasses.replace(load_default_dynamic_control_config(), rate=rate)
     simulator = load_default_simulator_config()

@@ -4,8 +4,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from parallel_platform.closed_loop import (build_controller, load_default_dynamic_control_config,
-                                           run_closed_loop, vertical_acceleration_steps)
+from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
+from parallel_platform.lockstep import run_closed_loop
+from parallel_platform.trajectories import vertical_acceleration_steps
 from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
 
@@ -25,7 +26,7 @@ class ExperimentSetup:
     ----------
     platform : parallel_platform.model.PlatformModel
     simulator_config : parallel_platform.simulator.SimulatorConfig
-    control_config : parallel_platform.closed_loop.DynamicControlConfig
+    control_config : parallel_platform.control_config.DynamicControlConfig
     """
 
     platform: object

@@ -26,7 +26,7 @@ import numpy as np
 
 from hinf_accel import design, two_dof
 from hinf_accel.platform_plant import SimulatedPlatformPlant
-from parallel_platform.closed_loop import vertical_acceleration_steps
+from parallel_platform.trajectories import heave_step_accelerations
 from parallel_platform.model import AXIS_NAMES, HEAVE
 from platform_apps import step_runs
 from platform_apps.plotting import headless_pyplot
@@ -130,10 +130,9 @@ def step_test(plant=None, design_file=None, levels=step_runs.FIGURE7_LEVELS,
         raise ValueError(f'design is for dt={design_file.dt}, the plant runs at {dt}')
     start = step_runs.centred_start(plant.platform, levels, durations)
     plant = plant.with_start(start)
-    trajectory = vertical_acceleration_steps(levels, durations, 1.0 / dt, start,
-                                             rest_before=step_runs.REST_BEFORE,
-                                             rest_after=step_runs.REST_AFTER)
-    reference = trajectory.acceleration
+    reference = heave_step_accelerations(levels, durations, 1.0 / dt,
+                                         rest_before=step_runs.REST_BEFORE,
+                                         rest_after=step_runs.REST_AFTER)
     bandwidths = [float(chain[-1].raw['desired_bandwidth']) if chain
                   else two_dof.DESIRED_BANDWIDTH for chain in design_file.axes]
     records = {'dynamic': plant.run_record(reference),

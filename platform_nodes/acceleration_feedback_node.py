@@ -12,8 +12,7 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import SetBool
 
 from hinf_accel.design import DesignFileError, load_design
-from hinf_accel.measurement import ImuMeasurement
-from parallel_platform.control import pose_error
+from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
@@ -21,7 +20,8 @@ from platform_nodes.runtime import (declare_parameters, diagnostic_array,
                                     OK, ParameterError, ParameterSpec, Rejections,
                                     run_node, sim_time_parameter, WARN)
 from platform_nodes.stamps import StampedBuffer
-from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
+from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
+                                         ReferenceIntegratorConfig)
 from parallel_platform.simulator import load_simulator_config
 
 PARAMETERS = (
@@ -253,10 +253,8 @@ class AccelerationFeedbackNode(Node):
         loop_reference = acceleration
         commanded = self.commanded
         if self.anchor > 0.0:
-            loop_reference = acceleration + (
-                self.anchor ** 2 * pose_error(position, rotation, commanded.position,
-                                              commanded.rotation)
-                + 2.0 * self.anchor * (twist - commanded.twist))
+            loop_reference = acceleration + anchor_acceleration(self.anchor, position, rotation,
+                                                                twist, commanded)
         if self.tare_done and self.processed_imu_stamp is not None:
             command = np.asarray(self.compensator.step(loop_reference, self.latest, fresh),
                                  dtype=float)

@@ -11,7 +11,7 @@ import pinocchio as pin
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from parallel_platform.closed_loop import load_dynamic_control_config
+from parallel_platform.control_config import load_dynamic_control_config
 from parallel_platform.config import default_config_dir
 from parallel_platform.control import DesiredState
 from parallel_platform.guards import (ForwardKinematicsHold, is_from_future, is_stale,

@@ -10,9 +10,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from parallel_platform.closed_loop import (build_controller,
-                                           load_default_dynamic_control_config,
-                                           sine_trajectory)
+from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
+from parallel_platform.trajectories import sine_trajectory
 from parallel_platform.control import DesiredState, ResolvedAccelerationController
 from parallel_platform.dynamics import SerialLegExecutor, VirtualCutInverseDynamics
 from parallel_platform.kinematics import KinematicsError

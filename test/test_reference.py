@@ -3,7 +3,7 @@
 import numpy as np
 import pinocchio as pin
 
-from parallel_platform.closed_loop import vertical_acceleration_steps
+from parallel_platform.trajectories import vertical_acceleration_steps
 from parallel_platform.control import DesiredState
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 

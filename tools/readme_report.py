@@ -140,9 +140,9 @@ def workspace_block(levels=(3, 5)):
 
 
 def stability_block():
-    from parallel_platform.closed_loop import (build_controller,
-                                               load_default_dynamic_control_config,
-                                               sampled_closed_loop)
+    from parallel_platform.control_config import (build_controller,
+                                                  load_default_dynamic_control_config)
+    from parallel_platform.sampled_loop import sampled_closed_loop
     from parallel_platform.model import load_default_platform
     from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
 

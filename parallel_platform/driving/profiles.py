@@ -4,8 +4,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from parallel_platform.closed_loop import (acceleration_trajectory, hold_trajectory,
-                                           sine_trajectory)
+from parallel_platform.trajectories import (acceleration_trajectory, hold_trajectory,
+                                            sine_trajectory)
 
 #: Profile names accepted by :func:`make_profile`.
 PROFILES = ('hold', 'seed_steps', 'sine')
@@ -25,9 +25,9 @@ class ReferenceProfile:
     Attributes
     ----------
     name : str
-    lead : parallel_platform.closed_loop.ReferenceTrajectory
+    lead : parallel_platform.trajectories.ReferenceTrajectory
         Played once from time 0.
-    loop : parallel_platform.closed_loop.ReferenceTrajectory
+    loop : parallel_platform.trajectories.ReferenceTrajectory
         Played after the lead, repeated.
     """
 

@@ -125,14 +125,14 @@ def select_fastest_executor(platform, candidates=('serial', 'fused', 'pool'), cy
 def build_dynamic_controller(platform, config, executor='auto', **pool_options):
     """The resolved acceleration controller of ``config`` on the leg executor ``executor``.
 
-    What :func:`parallel_platform.closed_loop.build_controller` builds for
+    What :func:`parallel_platform.control_config.build_controller` builds for
     ``kind='dynamic'``, with the legs run by the executor of that name (see
     :data:`LEG_EXECUTORS`) or an executor object.
 
     Parameters
     ----------
     platform : parallel_platform.model.PlatformModel
-    config : parallel_platform.closed_loop.DynamicControlConfig
+    config : parallel_platform.control_config.DynamicControlConfig
     executor : str or object
         ``'auto'`` (default: the fastest of serial, fused and pool by a short
         timed trial), ``'serial'``, ``'fused'``, ``'pool'``, ``'pickle_pool'``.

@@ -3,7 +3,49 @@
 import numpy as np
 from scipy import signal
 
-from parallel_platform.closed_loop import imu_acceleration_in_base
+
+def imu_acceleration_in_base(specific_force, angular_velocity, rotation, mounting_rotation,
+                             gravity, mounting_position=None, period=None):
+    """Endplate-origin acceleration in the base frame from IMU samples and an orientation.
+
+    ``a_sensor = R R_mount f + g`` removes gravity with the orientation ``R``
+    (forward kinematics on the real machine). If the IMU is not at the
+    endplate origin, the rigid lever arm ``r = R p_mount`` is removed:
+    ``a_origin = a_sensor - alpha x r - w x (w x r)`` with ``w = R R_mount
+    gyro`` and ``alpha`` its central difference over the series (so
+    ``period`` is then needed).
+
+    Parameters
+    ----------
+    specific_force, angular_velocity : numpy.ndarray, shape (n, 3)
+        IMU samples in the sensor frame [m/s^2, rad/s].
+    rotation : numpy.ndarray, shape (n, 3, 3)
+        Endplate orientation at each sample (endplate to base).
+    mounting_rotation : numpy.ndarray, shape (3, 3)
+        Sensor axes in the endplate frame.
+    gravity : numpy.ndarray, shape (3,)
+        [m/s^2], base frame.
+    mounting_position : numpy.ndarray, shape (3,), optional
+        Sensor origin in the endplate frame [m]; zero when omitted.
+    period : float, optional
+        Sample period [s], needed for a non-zero ``mounting_position``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 3)
+        Linear acceleration of the endplate origin, base frame [m/s^2].
+    """
+    sensor = np.asarray(rotation) @ np.asarray(mounting_rotation)
+    acceleration = np.einsum('nij,nj->ni', sensor, specific_force) + np.asarray(gravity)
+    if mounting_position is None or not np.any(mounting_position):
+        return acceleration
+    if period is None:
+        raise ValueError('period is needed to remove the lever arm of an offset IMU')
+    rates = np.einsum('nij,nj->ni', sensor, angular_velocity)
+    angular_acceleration = np.gradient(rates, period, axis=0)
+    lever = np.asarray(rotation) @ np.asarray(mounting_position)
+    return (acceleration - np.cross(angular_acceleration, lever)
+            - np.cross(rates, np.cross(rates, lever)))
 
 
 class GyroDifferentiator:

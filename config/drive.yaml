@@ -1,4 +1,4 @@
-# Motor drive supervisor (parallel_platform/drive.py): limits, watchdogs and the
+# Motor drive supervisor (parallel_platform/drive/): limits, watchdogs and the
 # controlled stop. SI units; keys ending in _deg are degrees (give either the
 # _deg key or the radian key, not both). Every field is checked at start-up and
 # a bad one is named with its allowed range.

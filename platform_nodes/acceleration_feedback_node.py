@@ -4,14 +4,14 @@ from pathlib import Path
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_srvs.srv import SetBool
 
-from hinf_accel.design import DesignFileError, load_design
+from hinf_accel.design_file import DesignFileError, load_design
 from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
@@ -19,7 +19,7 @@ from platform_nodes import conversions, interface
 from platform_nodes.runtime import (declare_parameters, diagnostic_array,
                                     OK, ParameterError, ParameterSpec, Rejections,
                                     run_node, sim_time_parameter, WARN)
-from platform_nodes.stamps import StampedBuffer
+from platform_nodes.stamps import StampedBuffer, subscribe_references
 from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
                                          ReferenceIntegratorConfig)
 from parallel_platform.simulator import load_simulator_config
@@ -119,9 +119,8 @@ class AccelerationFeedbackNode(Node):
         subscribe = self.rejections.subscribe
         subscribe(Imu, interface.IMU, self._on_imu, interface.sensor_qos(self.lockstep))
         subscribe(Odometry, interface.STATE, self._on_state, interface.CONTROL_QOS)
-        subscribe(PoseStamped, interface.REFERENCE_POSE, self._on_pose, interface.CONTROL_QOS)
-        subscribe(TwistStamped, interface.REFERENCE_TWIST, self._on_twist, interface.CONTROL_QOS)
-        subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._on_accel, interface.CONTROL_QOS)
+        subscribe_references(subscribe, self.reference_pose, self.reference_twist,
+                             self.reference_accel, self._advance)
         self.create_service(SetBool, '~/set_enabled', self._on_set_enabled)
         self.create_timer(1.0, self._publish_diagnostics)
         if not self.lockstep:
@@ -146,21 +145,6 @@ class AccelerationFeedbackNode(Node):
     def _on_state(self, message):
         position, rotation, _ = conversions.odometry_arrays(message)
         self.states.add(conversions.stamp_ns(message.header.stamp), rotation)
-        self._advance()
-
-    def _on_pose(self, message):
-        self.reference_pose.add(conversions.stamp_ns(message.header.stamp),
-                                conversions.pose_arrays(message))
-        self._advance()
-
-    def _on_twist(self, message):
-        self.reference_twist.add(conversions.stamp_ns(message.header.stamp),
-                                 conversions.twist_vector(message))
-        self._advance()
-
-    def _on_accel(self, message):
-        self.reference_accel.add(conversions.stamp_ns(message.header.stamp),
-                                 conversions.accel_vector(message))
         self._advance()
 
     def _on_set_enabled(self, request, response):

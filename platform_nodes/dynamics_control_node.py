@@ -4,7 +4,7 @@ import dataclasses
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 import pinocchio as pin
@@ -24,7 +24,7 @@ from platform_nodes import conversions, interface
 from platform_nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
                                     OK, ParameterError, ParameterSpec,
                                     Rejections, run_node, sim_time_parameter, WARN)
-from platform_nodes.stamps import StampedBuffer
+from platform_nodes.stamps import buffering, StampedBuffer, subscribe_references
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 
 PARAMETERS = (
@@ -123,14 +123,11 @@ class DynamicsControlNode(Node):
         subscribe = self.rejections.subscribe
         subscribe(JointState, interface.JOINT_STATES, self._on_joint_state,
                   interface.sensor_qos(self.lockstep))
-        subscribe(AccelStamped, interface.ACCEL_COMMAND, self._on_accel_command,
-                  interface.CONTROL_QOS)
-        subscribe(PoseStamped, interface.REFERENCE_POSE, self._on_reference_pose,
-                  interface.CONTROL_QOS)
-        subscribe(TwistStamped, interface.REFERENCE_TWIST, self._on_reference_twist,
-                  interface.CONTROL_QOS)
-        subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._on_reference_accel,
-                  interface.CONTROL_QOS)
+        subscribe(AccelStamped, interface.ACCEL_COMMAND,
+                  buffering(self.accel_commands, conversions.accel_vector,
+                            self._run_ready_cycles), interface.CONTROL_QOS)
+        subscribe_references(subscribe, self.reference_pose, self.reference_twist,
+                             self.reference_accel, self._run_ready_cycles)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f'{"lockstep" if self.lockstep else "real time"} at {config.rate:g} Hz, executor '
@@ -155,26 +152,6 @@ class DynamicsControlNode(Node):
         if self.last_cycle_stamp is not None and stamp <= self.last_cycle_stamp:
             return      # a repeat of an answered sample (lockstep republishes while waiting)
         self.joint_states.add(stamp, angles)
-        self._run_ready_cycles()
-
-    def _on_accel_command(self, message):
-        self.accel_commands.add(conversions.stamp_ns(message.header.stamp),
-                                conversions.accel_vector(message))
-        self._run_ready_cycles()
-
-    def _on_reference_pose(self, message):
-        self.reference_pose.add(conversions.stamp_ns(message.header.stamp),
-                                conversions.pose_arrays(message))
-        self._run_ready_cycles()
-
-    def _on_reference_twist(self, message):
-        self.reference_twist.add(conversions.stamp_ns(message.header.stamp),
-                                 conversions.twist_vector(message))
-        self._run_ready_cycles()
-
-    def _on_reference_accel(self, message):
-        self.reference_accel.add(conversions.stamp_ns(message.header.stamp),
-                                 conversions.accel_vector(message))
         self._run_ready_cycles()
 
     # -- the cycle ---------------------------------------------------------------------------

@@ -2,6 +2,10 @@
 
 import bisect
 
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
+
+from platform_nodes import conversions, interface
+
 
 class StampedBuffer:
     """The last ``capacity`` samples of one stream, ordered by stamp [ns].
@@ -50,3 +54,41 @@ class StampedBuffer:
     def newest_stamp(self):
         """The newest stamp, or None."""
         return self.stamps[-1] if self.stamps else None
+
+
+def buffering(buffer, convert, then):
+    """A subscription callback: ``convert(message)`` into ``buffer`` under its header stamp.
+
+    Parameters
+    ----------
+    buffer : StampedBuffer
+    convert : callable
+        Message to the stored value (a `platform_nodes.conversions` function:
+        it raises `MessageRejected` on a bad message, and nothing is stored).
+    then : callable
+        Called without arguments after each stored sample.
+    """
+    def callback(message):
+        buffer.add(conversions.stamp_ns(message.header.stamp), convert(message))
+        then()
+    return callback
+
+
+def subscribe_references(subscribe, pose, twist, accel, then):
+    """Subscribe the user reference streams (pose, twist, acceleration) into their buffers.
+
+    Parameters
+    ----------
+    subscribe : callable
+        ``subscribe(message_type, topic, callback, qos)``, e.g.
+        `platform_nodes.runtime.Rejections.subscribe`.
+    pose, twist, accel : StampedBuffer
+        For `interface.REFERENCE_POSE`, `REFERENCE_TWIST`, `REFERENCE_ACCEL` (control QoS).
+    then : callable
+        Called after each stored sample.
+    """
+    for message_type, topic, buffer, convert in (
+            (PoseStamped, interface.REFERENCE_POSE, pose, conversions.pose_arrays),
+            (TwistStamped, interface.REFERENCE_TWIST, twist, conversions.twist_vector),
+            (AccelStamped, interface.REFERENCE_ACCEL, accel, conversions.accel_vector)):
+        subscribe(message_type, topic, buffering(buffer, convert, then), interface.CONTROL_QOS)

@@ -14,7 +14,7 @@
 #   unstable equilibrium under constant torques).
 # Resulting slowest closed-loop pole: dynamic -8.1, PD -8.7 +- 10.4j [1/s].
 dynamic_control:
-  rate: 1000.0                   # Hz
+  rate: 1000.0                   # Hz: the control rate, declared once (nodes and bringup default to it)
   natural_frequency: [10.0, 10.0, 20.0, 15.0, 15.0, 10.0]  # rad/s: surge, sway, heave, roll, pitch, yaw
   damping_ratio: 1.0             # one value or six
   velocity_cutoff_frequency: null  # Hz low-pass on the differentiated encoders; null: none

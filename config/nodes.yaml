@@ -1,27 +1,25 @@
 # Parameters of the graph's nodes, keyed by node name (ros2 run ... --ros-args --params-file).
 # platform_bringup passes this file to every node and overrides rate_hz, mode and the
 # lockstep settings from its command line. Empty file names mean the files of config/.
+# rate_hz is not set here: every node defaults to the control rate of
+# config/dynamic_control.yaml, where it is declared once.
 platform_simulator:
   ros__parameters:
     mode: realtime              # realtime | lockstep
-    rate_hz: 1000.0             # encoder and IMU samples per second
     lockstep_timeout_s: 2.0     # lockstep: wall time to wait for a period's torque
     true_state_decimation: 10
 motor_driver:
   ros__parameters:
-    rate_hz: 1000.0
     drive_file: ''              # config/drive.yaml: limits, watchdog, stop and park
     enable_on_start: false      # an operator enables through ~/enable
 dynamics_control:
   ros__parameters:
-    rate_hz: 1000.0
     control_file: ''            # config/dynamic_control.yaml: gains
     executor: auto              # fastest of serial, fused, pool by a trial at start-up
     acceleration_source: feedback
     anchor_frequency: 0.0       # the feedback node anchors, outside its loop
 acceleration_feedback:
   ros__parameters:
-    rate_hz: 1000.0
     design_file: ''             # config/acceleration_feedback.yaml, made for 1 kHz
     enabled: true
     tare_time_s: 1.0
@@ -31,7 +29,6 @@ acceleration_feedback:
     transition_time_s: 0.05
 driving_simulator:
   ros__parameters:
-    rate_hz: 1000.0
     profile: seed_steps
     start_time_s: 1.0
     source: profile             # profile | scenario | udp | vehicle_imu (the last 3: washout)

@@ -7,10 +7,9 @@ rerun_logger:
     connect: ''                 # e.g. rerun+http://127.0.0.1:9876/proxy (a running viewer)
     viewer_port: 9876
     blueprint_path: ''          # also write the layout as an .rbl file
-    decimation: 10              # every 10th sample of each 1 kHz stream: 100 Hz plots
+    decimation: 10              # every 10th sample of each stream: 100 Hz plots at 1 kHz
     flush_period_s: 0.25        # plot samples are sent as columns this often [s]
     scene_rate_hz: 20.0         # 3D scene (FK endplate, cranks, rods) updates [Hz]
-    rate_hz: 1000.0             # reference acceleration rate, the G_D filter sampling [Hz]
     design_file: ''             # config/acceleration_feedback.yaml: G_D bandwidth per axis
     platform_file: ''           # config/platform.yaml
     application_id: parallel_platform

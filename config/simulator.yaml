@@ -1,6 +1,6 @@
 # Simulated platform (the default "hardware"): what config/platform.yaml's rigid
 # model does not know. SI units; every imperfection has an `enabled` flag.
-# See parallel_platform/simulator.py for the model.
+# See parallel_platform/simulator/ for the model.
 simulator:
   rate: 2000.0                 # Hz, fixed integration step 1/rate
   seed: 7                      # IMU noise generator
@@ -20,12 +20,12 @@ simulator:
     enabled: true              # clip at platform actuator.torque_limit
   actuation_delay:
     enabled: true
-    duration: 0.001            # s: one control period at 1 kHz
+    duration: 0.001            # s: the drives' command-to-torque latency
   encoder:
     enabled: true              # quantisation
     counts_per_revolution: 4194304   # at the crank shaft (2^17 motor counts x 32:1)
   imu:
-    rate: 1000.0               # Hz
+    rate: 1000.0               # Hz offline; the graph and hinf_design --rate-hz sample it once a control period
     mounting:                  # sensor frame in the endplate frame
       position: [0.0, 0.0, 0.0]
       rpy_deg: [0.0, 0.0, 0.0]

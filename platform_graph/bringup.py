@@ -10,9 +10,9 @@ import sys
 import threading
 import time
 
-from parallel_platform.config import default_config_dir
+from parallel_platform.config import ConfigError, default_config_dir
 from parallel_platform.model import HEAVE
-from platform_nodes.runtime import RT_PRIORITY_VARIABLE
+from platform_nodes.runtime import control_rate_hz, RT_PRIORITY_VARIABLE
 
 #: The graph, in start order: (node name, module, needs the design file).
 NODES = (
@@ -32,6 +32,14 @@ DEFAULT_DOMAIN_ID = 42
 LOCKSTEP_PROFILE_START = 1.0
 #: After a switch of the compensator, the fade and the transient are left out of a phase [s].
 SWITCH_SETTLE = 0.5
+
+
+def _default_rate():
+    """The control rate of ``config/dynamic_control.yaml``, or None if it cannot be read."""
+    try:
+        return control_rate_hz()
+    except ConfigError:
+        return None     # main() reports the file's error
 
 
 def parser():
@@ -61,7 +69,8 @@ def parser():
                         'switched off at run time for a second phase; none: no feedback node '
                         '(the controller follows the reference directly; for a rate without '
                         'a design; no G_D error is measured)')
-    result.add_argument('--rate-hz', type=float, default=1000.0, help='control rate [Hz]')
+    result.add_argument('--rate-hz', type=float, default=_default_rate(),
+                        help='control rate [Hz] (default: config/dynamic_control.yaml)')
     result.add_argument('--executor', default='auto',
                         help='leg executor of dynamics_control (see its parameter)')
     result.add_argument('--design-file', default='',
@@ -247,7 +256,7 @@ def run(arguments):
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from hinf_accel.design import load_design
+    from hinf_accel.design_file import load_design
     from platform_graph import summary
     from platform_graph.monitor import GraphMonitor
 
@@ -461,6 +470,12 @@ def main(argv=None):
     _terminate_on_sigterm()
     if arguments.duration <= 0.0:
         parser().error('--duration must be > 0')
+    if arguments.rate_hz is None:
+        try:
+            arguments.rate_hz = control_rate_hz()
+        except ConfigError as error:
+            print(f'platform_bringup: {error}', file=sys.stderr)
+            return 2
     try:
         result = run(arguments)
     except RuntimeError as error:

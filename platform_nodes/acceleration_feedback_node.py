@@ -16,7 +16,7 @@ from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
-from platform_nodes.runtime import (declare_parameters, diagnostic_array,
+from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array,
                                     OK, ParameterError, ParameterSpec, Rejections,
                                     run_node, sim_time_parameter, WARN)
 from platform_nodes.stamps import StampedBuffer, subscribe_references
@@ -25,8 +25,8 @@ from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrato
 from parallel_platform.simulator import load_simulator_config
 
 PARAMETERS = (
-    ParameterSpec('rate_hz', 1000.0, 'control rate [Hz]; the design file must be made for it',
-                  bounds=(50.0, 2000.0)),
+    ParameterSpec('rate_hz', control_rate_hz, 'control rate [Hz]; the design file must be '
+                  'made for it', bounds=(50.0, 2000.0)),
     ParameterSpec('design_file', '', 'design YAML written by hinf_design; empty: '
                   'config/acceleration_feedback.yaml'),
     ParameterSpec('platform_file', '', 'platform YAML; empty: config/platform.yaml'),

@@ -13,13 +13,13 @@ from parallel_platform.driving.sources import (make_source, SourceError, SourceS
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
-from platform_nodes.runtime import (declare_parameters, diagnostic_array, OK,
+from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, OK,
                                     ParameterError, ParameterSpec, Rejections,
                                     run_node, sim_time_parameter, WARN)
 
 PARAMETERS = (
-    ParameterSpec('rate_hz', 1000.0, 'reference samples per second, the control rate [Hz]',
-                  bounds=(1.0, 2000.0)),
+    ParameterSpec('rate_hz', control_rate_hz, 'reference samples per second, the control '
+                  'rate [Hz]', bounds=(1.0, 2000.0)),
     ParameterSpec('source', 'profile', 'where the references come from: profile (built-in), '
                   'scenario (file through the washout), udp (game telemetry through the '
                   'washout), vehicle_imu (sensor_msgs/Imu topic through the washout)',

@@ -21,14 +21,14 @@ from parallel_platform.leg_executors import build_dynamic_controller, LEG_EXECUT
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import load_platform
 from platform_nodes import conversions, interface
-from platform_nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
+from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, ERROR,
                                     OK, ParameterError, ParameterSpec,
                                     Rejections, run_node, sim_time_parameter, WARN)
 from platform_nodes.stamps import buffering, StampedBuffer, subscribe_references
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 
 PARAMETERS = (
-    ParameterSpec('rate_hz', 1000.0, 'control rate, the rate of the joint states [Hz]',
+    ParameterSpec('rate_hz', control_rate_hz, 'control rate, the rate of the joint states [Hz]',
                   bounds=(50.0, 2000.0)),
     ParameterSpec('platform_file', '', 'platform YAML; empty: config/platform.yaml'),
     ParameterSpec('control_file', '', 'gains YAML; empty: config/dynamic_control.yaml'),

@@ -13,12 +13,12 @@ from parallel_platform.loop_statistics import SampleWindow
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
-from platform_nodes.runtime import (declare_parameters, diagnostic_array, ERROR,
+from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, ERROR,
                                     OK, ParameterSpec, Rejections, run_node,
                                     sim_time_parameter, WARN)
 
 PARAMETERS = (
-    ParameterSpec('rate_hz', 1000.0, 'control rate [Hz]', bounds=(50.0, 2000.0)),
+    ParameterSpec('rate_hz', control_rate_hz, 'control rate [Hz]', bounds=(50.0, 2000.0)),
     ParameterSpec('platform_file', '', 'platform YAML; empty: config/platform.yaml'),
     ParameterSpec('drive_file', '', 'limits YAML; empty: config/drive.yaml'),
     ParameterSpec('enable_on_start', False, 'enable at the first valid command after start-up '

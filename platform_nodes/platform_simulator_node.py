@@ -15,7 +15,7 @@ from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
-from platform_nodes.runtime import (declare_parameters, diagnostic_array,
+from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array,
                                     OK, ParameterError, ParameterSpec, Rejections,
                                     run_node, WARN)
 from parallel_platform.simulator import load_simulator_config, PlatformSimulator
@@ -24,8 +24,8 @@ PARAMETERS = (
     ParameterSpec('mode', 'realtime', 'realtime: free-run on the steady clock, latest torque '
                   'held; lockstep: publish /clock and advance one control period only once '
                   "that period's torque has arrived", choices=('realtime', 'lockstep')),
-    ParameterSpec('rate_hz', 1000.0, 'control rate: encoder and IMU samples per second [Hz]',
-                  bounds=(50.0, 2000.0)),
+    ParameterSpec('rate_hz', control_rate_hz, 'control rate: encoder and IMU samples per '
+                  'second [Hz]', bounds=(50.0, 2000.0)),
     ParameterSpec('platform_file', '', 'platform YAML; empty: config/platform.yaml'),
     ParameterSpec('simulator_file', '', 'simulator YAML; empty: config/simulator.yaml'),
     ParameterSpec('initial_position', [0.0], 'endplate position at rest at start, base frame '

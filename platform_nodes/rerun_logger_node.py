@@ -21,13 +21,13 @@ import rerun.blueprint as rrb
 from sensor_msgs.msg import Imu, JointState
 
 from hinf_accel import two_dof
-from hinf_accel.design import load_design
+from hinf_accel.design_file import load_design
 from parallel_platform.kinematics import PlatformKinematics
 from parallel_platform.loop_statistics import SampleWindow
 from parallel_platform.model import load_platform
 from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
-from platform_nodes.runtime import (declare_parameters, diagnostic_array, guarded,
+from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, guarded,
                                     OK, ParameterError, ParameterSpec, Rejections,
                                     run_node, sim_time_parameter, WARN)
 
@@ -63,7 +63,7 @@ PARAMETERS = (
                   'plot samples and diagnostics to Rerun as columns [s]', bounds=(0.005, 5.0)),
     ParameterSpec('scene_rate_hz', 20.0, 'steady-clock rate of logging the newest 3D scene '
                   '(FK endplate, cranks, rods) [Hz]', bounds=(0.2, 200.0)),
-    ParameterSpec('rate_hz', 1000.0, 'sample rate of the reference acceleration, the G_D '
+    ParameterSpec('rate_hz', control_rate_hz, 'sample rate of the reference acceleration, the G_D '
                   'filter sampling [Hz]', bounds=(50.0, 2000.0)),
     ParameterSpec('design_file', '', 'acceleration-feedback design whose G_D bandwidths are '
                   'plotted; empty: config/acceleration_feedback.yaml, or 100 rad/s on every '

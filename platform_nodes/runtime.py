@@ -1,5 +1,6 @@
 """What every node shares: parameters with descriptors, rate-limited rejections, the spin."""
 
+import dataclasses
 from dataclasses import dataclass
 import os
 import signal
@@ -17,6 +18,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from parallel_platform.config import ConfigError
+from parallel_platform.control_config import load_default_dynamic_control_config
 from platform_nodes.conversions import MessageRejected, time_msg
 
 #: Diagnostic levels.
@@ -37,8 +39,9 @@ class ParameterSpec:
     Attributes
     ----------
     name : str
-    default : bool, int, float, str or list
-        Also fixes the type.
+    default : bool, int, float, str, list, or callable
+        Also fixes the type; a callable is called when the parameter is
+        declared (e.g. `control_rate_hz`: a default read from a file).
     description : str
         With the unit.
     bounds : tuple of float, optional
@@ -97,6 +100,16 @@ class ParameterSpec:
                     fail(f'{item!r} is out of range')
 
 
+def control_rate_hz():
+    """The control rate of ``config/dynamic_control.yaml`` [Hz]: every loop node's default.
+
+    The rate is declared once, there; the nodes' ``rate_hz`` and the
+    bringup's ``--rate-hz`` default to it, and the bringup passes its own to
+    every node.
+    """
+    return float(load_default_dynamic_control_config().rate)
+
+
 def declare_parameters(node, specs):
     """Declare and validate ``specs`` on ``node``; return ``{name: value}``.
 
@@ -108,6 +121,8 @@ def declare_parameters(node, specs):
     """
     values = {}
     for spec in specs:
+        if callable(spec.default):
+            spec = dataclasses.replace(spec, default=spec.default())
         try:
             parameter = node.declare_parameter(spec.name, spec.default, spec.descriptor())
         except ParameterException as error:

@@ -540,8 +540,8 @@ def check_invariants(record, limits, drive, stop_instant, stop_values):
     """The four promises of issue #11 on one run; returns the deceleration-phase end [s]."""
     check_limits(record, limits)
     # 3. Once stopping, no crank faster than the park speed after the deceleration phase
-    # (parallel_platform/drive/: deceleration_bound for a controlled stop; a stop that brakes at once rings
-    # down on the transmission springs for fault_table.BRAKE_RING_DOWN).
+    # (parallel_platform/drive/: deceleration_bound for a controlled stop; a stop that brakes
+    # at once rings down on the transmission springs for fault_table.BRAKE_RING_DOWN).
     assert stop_instant is not None, 'the drive never stopped'
     if stop_values['state'] == 'stopping':
         lowering = 'lowering to the park pose' in stop_values['reason']

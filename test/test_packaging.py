@@ -67,6 +67,44 @@ def test_package_xml():
     assert {'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs'} <= exec_deps
 
 
+#: The rosdep key of every third-party module the installed code imports.
+ROSDEP_KEYS = {
+    'ament_index_python': 'ament_index_python', 'builtin_interfaces': 'builtin_interfaces',
+    'control': 'python3-control-pip', 'slycot': 'python3-slycot-pip',
+    'diagnostic_msgs': 'diagnostic_msgs', 'geometry_msgs': 'geometry_msgs',
+    'launch': 'launch', 'launch_ros': 'launch_ros', 'matplotlib': 'python3-matplotlib',
+    'nav_msgs': 'nav_msgs', 'numpy': 'python3-numpy', 'pinocchio': 'pinocchio',
+    'rcl_interfaces': 'rcl_interfaces', 'rclpy': 'rclpy', 'rerun': 'python3-rerun-sdk-pip',
+    'rerun_cli': 'python3-rerun-sdk-pip', 'rosgraph_msgs': 'rosgraph_msgs',
+    'scipy': 'python3-scipy', 'sensor_msgs': 'sensor_msgs', 'std_msgs': 'std_msgs',
+    'std_srvs': 'std_srvs', 'tqdm': 'python3-tqdm', 'yaml': 'python3-yaml',
+}
+
+
+def _third_party_imports():
+    import ast
+    first_party = {'parallel_platform', 'hinf_accel', 'platform_apps', 'platform_nodes',
+                   'platform_graph'}
+    found = set()
+    for folder in sorted(first_party) + ['launch']:
+        for path in (REPO / folder).rglob('*.py'):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    found |= {alias.name.split('.')[0] for alias in node.names}
+                elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                    found.add(node.module.split('.')[0])
+    return found - first_party - set(sys.stdlib_module_names)
+
+
+def test_package_xml_names_every_dependency():
+    """Every third-party module the package imports is an exec_depend, by its rosdep key."""
+    imports = _third_party_imports()
+    assert {'pinocchio', 'control', 'slycot', 'rclpy'} <= imports
+    assert sorted(imports - set(ROSDEP_KEYS)) == []
+    exec_deps = {d.name for d in parse_package(str(REPO / 'package.xml')).exec_depends}
+    assert sorted({ROSDEP_KEYS[module] for module in imports} - exec_deps) == []
+
+
 def test_setup_py_matches_package_xml(setup_data):
     pkg = parse_package(str(REPO / 'package.xml'))
     assert setup_data['name'] == pkg.name

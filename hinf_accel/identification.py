@@ -1,39 +1,8 @@
 """Identification of the per-axis acceleration plant from sampled data.
 
-The plant ``G`` of one axis is the dynamically controlled platform seen from
-the reference acceleration given to the dynamic controller (m/s^2 or
-rad/s^2) to the acceleration measured on the endplate (same unit).  Following
-section 4.2 of Yamane et al., it is modelled as third order: a second-order
-structural vibration times a first-order lag,
-
-    G_m(s) = K * wn**2 / (s**2 + 2 * zeta * wn * s + wn**2) / (T * s + 1),
-
-applied after an input delay of ``d`` whole samples.
-
-Why this parametrisation:
-
-* It is the model class of the paper (vibration of the second order and the
-  first-order "delay", i.e. lag), with four physically meaningful parameters:
-  DC gain ``K`` (about 1 for a working dynamic controller), resonance ``wn``
-  (rad/s) and damping ``zeta`` of the dominant structural mode, and lag time
-  constant ``T`` (s) standing for friction and actuation lag.
-* It has no finite zeros, so it is minimum phase by construction and its
-  inverse is a polynomial: the 2-DOF feed-forward ``Q = G_D / G_m`` of
-  `hinf_accel.two_dof` is stable for every parameter value.  A free zero
-  ``(1 + b s)`` was rejected: fitted to data with a transport delay it tends
-  to come out non-minimum phase (it imitates a Pade approximant), which would
-  make ``Q`` unstable.  The price is relative degree 3, one more than
-  ``G_D``; `hinf_accel.two_dof` adds one fast pole to ``Q`` for that.
-* The transport delay (actuation / computation, typically one sample at
-  1 kHz) is estimated as an integer ``d`` because the data are sampled; it is
-  used for the output-error fit but kept out of the rational model used for
-  synthesis, so the H-infinity design sees it as model error and `weights`
-  covers it in ``W_T``.
-
-The estimator is an output-error fit: ``scipy.optimize.least_squares`` on the
-simulated output of the zero-order-hold discretisation of ``G_m`` (with the
-delay), initialised from the peak of the non-parametric H1 estimate, for each
-candidate delay; the delay with the smallest residual wins.
+The plant of one axis is fitted as the third-order model of `ModelParameters` by output error
+(`identify_third_order`); the H1 estimate, the cross-coupling and the relative model error it
+measures feed `hinf_accel.weights`.
 """
 
 import dataclasses
@@ -55,15 +24,48 @@ class ModelParameters:
     Attributes
     ----------
     gain : float
-        DC gain ``K`` (dimensionless: (m/s^2)/(m/s^2) or (rad/s^2)/(rad/s^2)).
+        DC gain ``K`` (dimensionless: (m/s^2)/(m/s^2) or (rad/s^2)/(rad/s^2));
+        about 1 for a working dynamic controller.
     natural_frequency : float
-        Resonance ``wn`` of the structural mode, rad/s.
+        Resonance ``wn`` of the dominant structural mode, rad/s.
     damping_ratio : float
         Damping ratio ``zeta`` of the mode (dimensionless).
     lag_time_constant : float
-        Time constant ``T`` of the first-order lag, s.
+        Time constant ``T`` of the first-order lag, s; it stands for friction
+        and actuation lag.
     delay_samples : int
-        Input delay ``d`` in samples (not part of `transfer_function`).
+        Input delay ``d`` in samples (not part of `transfer_function`): the
+        transport delay of actuation and computation, typically one sample at
+        1 kHz.
+
+    Notes
+    -----
+    The plant ``G`` of one axis is the dynamically controlled platform seen
+    from the reference acceleration given to the dynamic controller (m/s^2 or
+    rad/s^2) to the acceleration measured on the endplate (same unit).
+    Following section 4.2 of Yamane et al., it is modelled as third order: a
+    second-order structural vibration times a first-order lag,
+
+        G_m(s) = K * wn**2 / (s**2 + 2 * zeta * wn * s + wn**2) / (T * s + 1),
+
+    applied after an input delay of ``d`` whole samples.  Why this
+    parametrisation:
+
+    * It is the model class of the paper (vibration of the second order and
+      the first-order "delay", i.e. lag), with four physically meaningful
+      parameters.
+    * It has no finite zeros, so it is minimum phase by construction and its
+      inverse is a polynomial: the 2-DOF feed-forward ``Q = G_D / G_m`` of
+      `hinf_accel.two_dof` is stable for every parameter value.  A free zero
+      ``(1 + b s)`` was rejected: fitted to data with a transport delay it
+      tends to come out non-minimum phase (it imitates a Pade approximant),
+      which would make ``Q`` unstable.  The price is relative degree 3, one
+      more than ``G_D``; `hinf_accel.two_dof` adds one fast pole to ``Q`` for
+      that.
+    * The transport delay is estimated as an integer ``d`` because the data
+      are sampled; it is used for the output-error fit but kept out of the
+      rational model used for synthesis, so the H-infinity design sees it as
+      model error and `hinf_accel.weights` covers it in ``W_T``.
     """
 
     gain: float
@@ -399,6 +401,12 @@ def identify_third_order(u, y, dt, validation_fraction=0.3, max_delay_samples=3,
 
     Notes
     -----
+    The estimator is an output-error fit: `scipy.optimize.least_squares` on
+    the simulated output of the zero-order-hold discretisation of ``G_m``
+    (with the delay, see `discretise`), initialised from the peak of the
+    non-parametric H1 estimate, for each candidate delay; the delay with the
+    smallest residual wins.
+
     Means of the estimation segment are removed from input and output.  The
     validation fit is computed by running the model over the whole input
     record (so that the validation segment starts from the right state) and

@@ -1,41 +1,7 @@
 """Two-degree-of-freedom acceleration controller of Figure 9 (Yamane et al.).
 
-Structure (SISO per axis; ``r``: user reference acceleration, ``y``: sensed
-endplate acceleration, ``u``: reference acceleration given to the dynamic
-controller, all in m/s^2 or rad/s^2)::
-
-    u = Q r + K F (G_D r - y)
-
-With ``G = G_m`` (``Delta = 0``) the transfer from ``r`` to ``y`` is
-
-    T_ry = G_m (Q + K F G_D) / (1 + G_m K F),
-
-which equals ``G_D`` exactly when ``G_m Q = G_D``.  The feedback ``K`` only
-acts on the deviation from the desired response, so it corrects model error
-and disturbances without changing the nominal response.
-
-``G_D = 100^2 / (s + 100)^2`` as in eq. (9).  The sensor filter is
-``F = 300 / (s + 300)``: eq. (9) prints ``1 / (s + 300)``, whose DC gain of
-1/300 would scale the fed-back acceleration by 1/300 and make the loop gain,
-and the H-infinity design made for it, wrong by that factor; the unit-DC-gain
-low-pass has the same pole and does what the text says (remove sensor
-noise).
-
-Feed-forward ``Q``.  ``Q = G_D G_m^-1`` is proper and stable only if ``G_m``
-is minimum phase with relative degree at most 2.  The identified model of
-`hinf_accel.identification` has relative degree 3 and no zeros, so:
-
-* each excess order of relative degree gets one fast pole,
-  ``L(s) = w_f / (s + w_f)``, and ``Q = G_D L / G_m``; then
-  ``T_ry - G_D = -G_D s / (s + w_f) * S_F`` with
-  ``S_F = 1 / (1 + G_m K F)``: the error is the small high-pass part of
-  ``G_D``, further reduced by the feedback in its band;
-* a right-half-plane zero ``z`` of a model (not produced by this package's
-  model class, handled for models from elsewhere) is reflected to ``-conj(z)``
-  in the inverted part, i.e. ``Q = G_D L / G_mp`` with
-  ``G_m = G_mp B``, ``B = prod (1 - s/z) / (1 + s/conj(z))`` all-pass with
-  ``B(0) = 1``; ``T_ry`` then matches ``|G_D L|`` in magnitude, with the
-  all-pass phase of ``B``.
+Per axis ``u = Q r + K F (G_D r - y)``: the feed-forward ``Q`` gives the desired response ``G_D``
+and the feedback ``K`` corrects only the deviation from it (`build_two_dof`).
 """
 
 import dataclasses
@@ -57,7 +23,16 @@ def desired_response(bandwidth=DESIRED_BANDWIDTH):
 
 
 def sensor_filter(pole=SENSOR_FILTER_POLE):
-    """Unit-DC-gain sensor low-pass ``F(s) = p / (s + p)`` (p = 300 rad/s)."""
+    """Unit-DC-gain sensor low-pass ``F(s) = p / (s + p)`` (p = 300 rad/s).
+
+    Notes
+    -----
+    Eq. (9) prints ``F = 1 / (s + 300)``, whose DC gain of 1/300 would scale
+    the fed-back acceleration by 1/300 and make the loop gain, and the
+    H-infinity design made for it, wrong by that factor; the unit-DC-gain
+    low-pass has the same pole and does what the text says (remove sensor
+    noise).
+    """
     return control.tf([pole], [1.0, pole])
 
 
@@ -107,12 +82,30 @@ def feedforward_filter(model, desired=None, filter_frequency=None):
     Returns
     -------
     FeedforwardFilter
-        ``Q = G_D L^k / G_mp`` (see module docstring).
+        ``Q = G_D L^k / G_mp`` (see Notes).
 
     Raises
     ------
     ValueError
         If ``G_m`` has a zero on the imaginary axis (no stable inverse).
+
+    Notes
+    -----
+    ``Q = G_D G_m^-1`` is proper and stable only if ``G_m`` is minimum phase
+    with relative degree at most 2.  The identified model of
+    `hinf_accel.identification` has relative degree 3 and no zeros, so:
+
+    * each excess order of relative degree gets one fast pole,
+      ``L(s) = w_f / (s + w_f)``, and ``Q = G_D L / G_m``; then
+      ``T_ry - G_D = -G_D s / (s + w_f) * S_F`` with
+      ``S_F = 1 / (1 + G_m K F)``: the error is the small high-pass part of
+      ``G_D``, further reduced by the feedback in its band;
+    * a right-half-plane zero ``z`` of a model (not produced by this
+      package's model class, handled for models from elsewhere) is reflected
+      to ``-conj(z)`` in the inverted part, i.e. ``Q = G_D L / G_mp`` with
+      ``G_m = G_mp B``, ``B = prod (1 - s/z) / (1 + s/conj(z))`` all-pass with
+      ``B(0) = 1``; ``T_ry`` then matches ``|G_D L|`` in magnitude, with the
+      all-pass phase of ``B``.
     """
     desired = desired_response() if desired is None else desired
     if filter_frequency is None:
@@ -211,6 +204,19 @@ def build_two_dof(feedback, model, desired=None, filter_pole=SENSOR_FILTER_POLE,
     -------
     TwoDofController
         With ``k_hat`` realising ``u = Q r + K F (G_D r - y)``.
+
+    Notes
+    -----
+    SISO per axis; ``r``: user reference acceleration, ``y``: sensed endplate
+    acceleration, ``u``: reference acceleration given to the dynamic
+    controller, all in m/s^2 or rad/s^2.  With ``G = G_m`` (``Delta = 0``)
+    the transfer from ``r`` to ``y`` is
+
+        T_ry = G_m (Q + K F G_D) / (1 + G_m K F),
+
+    which equals ``G_D`` exactly when ``G_m Q = G_D``.  The feedback ``K``
+    only acts on the deviation from the desired response, so it corrects
+    model error and disturbances without changing the nominal response.
 
     Examples
     --------

@@ -1,50 +1,7 @@
 """Weighting functions W_T and W_S of the mixed-sensitivity design, from data.
 
-``W_T`` bounds the multiplicative model error ``Delta = G / G_m - 1`` that
-identification measured (``G``: H1 spectral estimate, ``G_m``: identified
-model); ``|W_T T| < 1`` then guarantees robust stability for every plant in
-``G_m (1 + Delta)``, ``|Delta| <= |W_T|``.  ``W_S`` asks for low sensitivity
-in the band where the measured error leaves room for feedback.
-
-Rules, each computed in this module from the data:
-
-``W_T(s) = e0 prod_i (1 + s / wz_i) / (1 + s / wp)^n``, n = 1 or 2
-    * every trusted bin (coherence at least `coherence_threshold`) must
-      satisfy ``|W_T(jw)| >= margin * (|Delta(jw)| + confidence * sigma(jw)
-      * (1 + |Delta(jw)|))`` where ``sigma`` is the normalised random error
-      of the H1 magnitude, so the bound holds for the true ``G`` and not only
-      for its noisy estimate;
-    * above the trusted band nothing is known, so ``|W_T| >= 1`` (100 %
-      relative error) from the band edge on;
-    * the weight keeps rising (slope +1, like the error of a transport
-      delay, ``|exp(-jw tau) - 1| ~ w tau``) up to ``wp``, the Nyquist
-      frequency of the control rate, beyond which the sampled loop has no
-      meaning;
-    * among all ``(e0, wz)`` meeting those constraints, those whose
-      unit-gain crossing frequency ``w_T1`` is within 5 % of the highest are
-      kept (they leave the most bandwidth to the controller), and of these
-      the one with the smallest ``e0`` is taken (least pessimistic at low
-      frequency, where ``|W_T T| ~ e0`` eats into the cost).  For fixed
-      ``e0`` (and first zero) the largest admissible last zero has a closed
-      form per bin; ``e0`` (and the first zero) are scanned;
-    * a second-order weight (two zeros, slope +2 up to ``wp``) replaces the
-      first-order one only if it raises ``w_T1`` by more than 5 %.
-
-``W_S(s) = (s / M + wb) / (s + wb A)``
-    * ``M``: allowed sensitivity peak; 2 guarantees a gain margin of at least
-      ``M / (M - 1) = 2`` and a phase margin of at least
-      ``2 asin(1 / (2 M)) = 29`` degrees;
-    * ``A``: allowed low-frequency sensitivity, i.e. the relative error left
-      in the response to slow disturbances and slow model error
-      (``Delta S``); a specification;
-    * ``wb``: at most ``min(w_T1, reference band)`` (the unit crossing of
-      ``W_T``, and the frequency holding `band_fraction` of the reference
-      power when a reference is given); within that, the largest value for
-      which the solver's gamma stays below a target is found by
-      `hinf_accel.design` (gamma is monotone in ``wb``).  The pair must also
-      meet the pointwise necessary condition of the cost,
-      ``1 / |W_S G_m| + 1 / |W_T| >= 1`` at every frequency (from
-      ``S + T = 1``); it is checked.
+``W_T`` bounds the model error that identification measured (`complementary_weight`); ``W_S``
+asks for low sensitivity where that error leaves room for feedback (`sensitivity_weight`).
 """
 
 import dataclasses
@@ -85,6 +42,13 @@ class ComplementaryWeight:
         Number of standard deviations of the H1 random error added.
     band_edge : float
         Upper edge of the trusted band, rad/s; ``|W_T| >= 1`` from here on.
+
+    Notes
+    -----
+    ``W_T`` bounds the multiplicative model error ``Delta = G / G_m - 1`` that
+    identification measured (``G``: H1 spectral estimate, ``G_m``: identified
+    model); ``|W_T T| < 1`` then guarantees robust stability for every plant
+    in ``G_m (1 + Delta)``, ``|Delta| <= |W_T|``.
     """
 
     low_frequency_gain: float
@@ -231,7 +195,7 @@ def _trusted_band_edge(spectral, threshold):
 
 
 def error_bound(error, sigma, margin, confidence):
-    """What ``|W_T|`` must cover at each trusted bin (see the module docstring).
+    """What ``|W_T|`` must cover at each trusted bin (see `complementary_weight`).
 
     Parameters
     ----------
@@ -277,13 +241,39 @@ def complementary_weight(identification, dt=None, margin=1.25, confidence=2.0,
     -------
     ComplementaryWeight
         The weight with the highest unit crossing that meets the rules in the
-        module docstring.
+        Notes.
 
     Raises
     ------
     WeightError
         If no bin is trusted, or the error already exceeds 1 at low
         frequency (the model is useless there).
+
+    Notes
+    -----
+    ``W_T(s) = e0 prod_i (1 + s / wz_i) / (1 + s / wp)^n``, n = 1 or 2, follows
+    these rules, each computed here from the data:
+
+    * every trusted bin (coherence at least `coherence_threshold`) must
+      satisfy ``|W_T(jw)| >= margin * (|Delta(jw)| + confidence * sigma(jw)
+      * (1 + |Delta(jw)|))`` where ``sigma`` is the normalised random error
+      of the H1 magnitude, so the bound holds for the true ``G`` and not only
+      for its noisy estimate (`error_bound`);
+    * above the trusted band nothing is known, so ``|W_T| >= 1`` (100 %
+      relative error) from the band edge on;
+    * the weight keeps rising (slope +1, like the error of a transport
+      delay, ``|exp(-jw tau) - 1| ~ w tau``) up to ``wp``, the Nyquist
+      frequency of the control rate, beyond which the sampled loop has no
+      meaning;
+    * among all ``(e0, wz)`` meeting those constraints, those whose
+      unit-gain crossing frequency ``w_T1`` is within 5 % of the highest are
+      kept (they leave the most bandwidth to the controller), and of these
+      the one with the smallest ``e0`` is taken (least pessimistic at low
+      frequency, where ``|W_T T| ~ e0`` eats into the cost).  For fixed
+      ``e0`` (and first zero) the largest admissible last zero has a closed
+      form per bin; ``e0`` (and the first zero) are scanned;
+    * a second-order weight (two zeros, slope +2 up to ``wp``) replaces the
+      first-order one only if it raises ``w_T1`` by more than 5 %.
 
     Examples
     --------
@@ -440,6 +430,25 @@ def sensitivity_weight(w_t, model, peak_sensitivity=2.0, low_frequency_sensitivi
     WeightError
         If the pair violates the pointwise necessary condition
         (`pointwise_feasibility` < 1 somewhere).
+
+    Notes
+    -----
+    ``W_S(s) = (s / M + wb) / (s + wb A)``:
+
+    * ``M``: allowed sensitivity peak; 2 guarantees a gain margin of at least
+      ``M / (M - 1) = 2`` and a phase margin of at least
+      ``2 asin(1 / (2 M)) = 29`` degrees;
+    * ``A``: allowed low-frequency sensitivity, i.e. the relative error left
+      in the response to slow disturbances and slow model error
+      (``Delta S``); a specification;
+    * ``wb``: at most ``min(w_T1, reference band)`` (the unit crossing of
+      ``W_T``, and the frequency holding `band_fraction` of the reference
+      power when a reference is given); within that, the largest value for
+      which the solver's gamma stays below a target is found by
+      `hinf_accel.design` (gamma is monotone in ``wb``).  The pair must also
+      meet the pointwise necessary condition of the cost,
+      ``1 / |W_S G_m| + 1 / |W_T| >= 1`` at every frequency (from
+      ``S + T = 1``); it is checked.
     """
     if peak_sensitivity <= 1.0 or not 0.0 < low_frequency_sensitivity < 1.0:
         raise ValueError('need M > 1 and 0 < A < 1')

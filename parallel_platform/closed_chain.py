@@ -1,21 +1,7 @@
 """Closed-chain model of the whole platform with Lagrange multipliers.
 
-This is the seed's "earlier method" and is deliberately built differently
-from the controller's per-leg chains: one Pinocchio tree holding a
-free-flying endplate and six crank-universal-rod legs, closed by eighteen
-point constraints (rod tip on endplate joint centre). The dynamics are
-
-    M(q) dv + h(q, v) = B^T tau + Jc^T lambda,    Jc dv = -gamma - stabilisation
-
-solved as one KKT system. Leg joint positions come from Newton iteration on
-the constraints, not from the controller's closed-form inverse kinematics.
-It serves as the independent check of the virtual-cut inverse dynamics and
-as the rigid core of the platform simulator.
-
-Coordinates: ``q = [p (3), quaternion x, y, z, w (4), leg 0 (crank, u1, u2), ...]``
-(nq = 25) and ``v = [v_local (3), w_local (3), leg 0 rates (3), ...]`` (nv = 24),
-where the free-flyer velocity is expressed in the endplate frame (Pinocchio's
-convention).
+One Pinocchio tree, closed by point constraints and solved as one KKT system: the independent
+check of the virtual-cut inverse dynamics and the rigid core of the platform simulator.
 """
 
 from dataclasses import dataclass
@@ -27,7 +13,9 @@ from parallel_platform.kinematics import KinematicsError
 from parallel_platform.leg_chain import pinocchio_inertia
 
 LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Velocity coordinates of the free-flying endplate (first in ``v``).
 FREE_FLYER_DOF = 6
+#: Joints per leg in the tree (crank, universal 1, universal 2), and constraint rows per leg.
 LEG_DOF = 3
 
 
@@ -65,6 +53,20 @@ class ClosedChainPlatform:
         Add the reflected rotor inertia to the crank joints (rigid
         transmission). A simulator with a compliant transmission models the
         rotors as separate bodies and passes False.
+
+    Notes
+    -----
+    This is the seed's "earlier method" and is deliberately built differently
+    from the controller's per-leg chains: one tree holding a free-flying
+    endplate and six crank-universal-rod legs, closed by eighteen point
+    constraints (rod tip on endplate joint centre). Leg joint positions come
+    from Newton iteration on the constraints, not from the controller's
+    closed-form inverse kinematics.
+
+    Coordinates: ``q = [p (3), quaternion x, y, z, w (4), leg 0 (crank, u1, u2), ...]``
+    (nq = 25) and ``v = [v_local (3), w_local (3), leg 0 rates (3), ...]`` (nv = 24),
+    where the free-flyer velocity is expressed in the endplate frame (Pinocchio's
+    convention).
     """
 
     def __init__(self, platform, leg_chains, include_rotor_inertia=True):
@@ -220,6 +222,18 @@ class ClosedChainPlatform:
         Returns
         -------
         ConstrainedAcceleration
+
+        Notes
+        -----
+        The dynamics
+
+            M(q) dv + h(q, v) = B^T tau + Jc^T lambda,    Jc dv = -gamma - stabilisation
+
+        are solved as one KKT system for ``dv`` and ``lambda``; ``B^T tau``
+        places the actuator torques on the crank joints, ``gamma`` is the
+        constraint drift (the second derivative of the constraint residual at
+        ``dv = 0``) and the stabilisation is the Baumgarte term of
+        `stabilisation`.
         """
         model, data = self.model, self.data
         torques = np.asarray(actuator_torques, dtype=float)

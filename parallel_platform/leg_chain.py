@@ -1,17 +1,7 @@
 """Per-leg serial chains of the virtual-cut method, as Pinocchio models.
 
-Each leg is an independent 6-DOF serial chain (seed, section 2, "Unified
-Computation"): actuator revolute, universal joint (two revolutes), spherical
-joint, and an end link whose frame coincides with the endplate frame. The
-end link of one leg carries the real endplate and payload; those of the
-other five are massless, so that the six chains together hold every body of
-the closed mechanism exactly once.
-
-Joint order of every leg chain (configuration ``q``, nq = 7; velocity, nv = 6):
-``[actuator angle, universal angle about the actuator axis, universal angle
-about the cross axis, spherical joint (quaternion x, y, z, w)]``; velocities
-``[actuator, universal 1, universal 2, spherical angular velocity in the
-endplate frame]``.
+Each leg is an independent 6-DOF serial chain ending at the endplate frame (`LegChain`); together
+the six chains hold every body of the closed mechanism exactly once.
 """
 
 import math
@@ -22,8 +12,10 @@ import pinocchio as pin
 
 from parallel_platform.kinematics import inverse, KinematicsError
 
+#: Name of the end-link frame of every chain, which coincides with the endplate frame.
 ENDPLATE_FRAME = 'endplate'
 LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Largest accepted magnitude of the second universal angle [rad], 5 deg short of its singularity.
 UNIVERSAL_JOINT_LIMIT = math.radians(85.0)
 
 
@@ -62,13 +54,15 @@ class LegStepResult(NamedTuple):
     ----------
     inverse_jacobian : numpy.ndarray, shape (6, 6)
         G_i = J_i^-1, endplate twist to leg joint velocities.
-
-    A named tuple rather than a dataclass: it is built six times per control
-    cycle and crosses process boundaries in the pool executor.
     joint_torques : numpy.ndarray, shape (6,)
         tau_i: virtual joint torques of the open chain [N m].
     configuration, joint_velocities, joint_accelerations : numpy.ndarray
         theta_i (nq = 7), theta_dot_i and theta_ddot_i (nv = 6).
+
+    Notes
+    -----
+    A named tuple rather than a dataclass: it is built six times per control
+    cycle and crosses process boundaries in the pool executor.
     """
 
     inverse_jacobian: np.ndarray
@@ -96,6 +90,19 @@ class LegChain:
 
     Notes
     -----
+    Each leg is an independent 6-DOF serial chain (seed, section 2, "Unified
+    Computation"): actuator revolute, universal joint (two revolutes),
+    spherical joint, and an end link whose frame coincides with the endplate
+    frame. The end link of one leg carries the real endplate and payload;
+    those of the other five are massless, so that the six chains together
+    hold every body of the closed mechanism exactly once.
+
+    Joint order (configuration ``q``, nq = 7; velocity, nv = 6): ``[actuator
+    angle, universal angle about the actuator axis, universal angle about the
+    cross axis, spherical joint (quaternion x, y, z, w)]``; velocities
+    ``[actuator, universal 1, universal 2, spherical angular velocity in the
+    endplate frame]``.
+
     The universe frame of every chain is the platform base frame; the leg's
     base attitude ``B_i`` and offset ``b_i`` of the seed's eq. 7 are the
     placement of the first joint, so the desired end-link pose of eq. 7 is

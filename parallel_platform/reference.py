@@ -1,14 +1,7 @@
 """Online reference integrator: an acceleration reference becomes a consistent pose and twist.
 
-The seed's dynamically controlled platform G has the reference *acceleration*
-as its input (section 4.2): the pose and velocity references of eq. 3 must
-follow from it, otherwise the PD terms of eq. 3 would fight every
-acceleration correction that the H-infinity loop adds. This integrator
-produces them. An optional anchor pulls the integrated pose towards a pose
-reference (e.g. a driving simulator's washout output) through a critically
-damped second-order loop that is much slower than the acceleration loop,
-so that integration drift never leaves the workspace while the acceleration
-passes through unchanged above the anchor bandwidth.
+The pose and twist references follow from the reference acceleration by integration on SE(3)
+(`ReferenceIntegrator`), optionally anchored to a pose reference (`anchor_acceleration`).
 """
 
 from dataclasses import dataclass
@@ -77,6 +70,17 @@ class ReferenceIntegrator:
 
     Notes
     -----
+    The seed's dynamically controlled platform G has the reference
+    *acceleration* as its input (section 4.2): the pose and velocity
+    references of eq. 3 must follow from it, otherwise the PD terms of eq. 3
+    would fight every acceleration correction that the H-infinity loop adds.
+    This integrator produces them. The optional anchor pulls the integrated
+    pose towards a pose reference (e.g. a driving simulator's washout output)
+    through a critically damped second-order loop that is much slower than
+    the acceleration loop, so that integration drift never leaves the
+    workspace while the acceleration passes through unchanged above the
+    anchor bandwidth.
+
     With a constant acceleration over a step the update is exact for the
     linear part (``p += v h + a h^2 / 2``) and for a rotation about a fixed
     axis (``R = exp((w h + dw h^2 / 2)) R``).

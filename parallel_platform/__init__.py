@@ -1,0 +1,1 @@
+"""The platform core (ROS-free): model, kinematics, dynamics, control, simulator, drive."""

@@ -1,0 +1,1 @@
+"""Driving-simulator input: reference profiles, washout cueing, scenarios, game telemetry."""

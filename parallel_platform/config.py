@@ -149,8 +149,10 @@ class FieldReader:
         if not isinstance(value, (list, tuple)) or len(value) != length:
             raise ConfigError(f'{name}: expected a list of {length} numbers, got {value!r}')
         for index, item in enumerate(value):
-            if not _is_number(item):
-                raise ConfigError(f'{name}[{index}]: expected a finite number, got {item!r}')
+            if isinstance(item, bool) or not isinstance(item, (int, float)):
+                raise ConfigError(f'{name}[{index}]: expected a number, got {item!r}')
+            if not math.isfinite(item):
+                raise ConfigError(f'{name}[{index}]: must be finite, got {item!r}')
             if minimum is not None and item < minimum:
                 raise ConfigError(f'{name}[{index}]: must be >= {minimum}, got {item!r}')
         return np.array(value, dtype=float)

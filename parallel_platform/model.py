@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from parallel_platform.config import ConfigError, default_config_dir, read_config_document
+from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
+                                      read_config_document)
 
 NUMBER_OF_LEGS = 6
 
@@ -146,41 +147,6 @@ class PlatformModel:
         return self.endplate.combined_with(self.payload)
 
 
-def _vector(node, field, length=3):
-    if not isinstance(node, (list, tuple)) or len(node) != length:
-        raise ConfigError(f'{field}: expected a list of {length} numbers, got {node!r}')
-    values = []
-    for k, item in enumerate(node):
-        if isinstance(item, bool) or not isinstance(item, (int, float)):
-            raise ConfigError(f'{field}[{k}]: expected a number, got {item!r}')
-        if not math.isfinite(item):
-            raise ConfigError(f'{field}[{k}]: must be finite, got {item!r}')
-        values.append(float(item))
-    return np.array(values)
-
-
-def _number(mapping, key, field, minimum=None, strictly_positive=False):
-    if key not in mapping:
-        raise ConfigError(f'{field}.{key}: missing')
-    value = mapping[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f'{field}.{key}: expected a finite number, got {value!r}')
-    if strictly_positive and value <= 0.0:
-        raise ConfigError(f'{field}.{key}: must be > 0, got {value!r}')
-    if minimum is not None and value < minimum:
-        raise ConfigError(f'{field}.{key}: must be >= {minimum}, got {value!r}')
-    return float(value)
-
-
-def _section(mapping, key, field):
-    if not isinstance(mapping, dict) or key not in mapping:
-        raise ConfigError(f'{field}.{key}: missing')
-    node = mapping[key]
-    if not isinstance(node, dict):
-        raise ConfigError(f'{field}.{key}: expected a mapping, got {node!r}')
-    return node
-
-
 def _unit(vector, field):
     norm = np.linalg.norm(vector)
     if norm < 1e-9:
@@ -188,10 +154,11 @@ def _unit(vector, field):
     return vector / norm
 
 
-def _inertia(node, field):
-    mass = _number(node, 'mass', field, minimum=0.0)
-    com = _vector(node.get('center_of_mass'), f'{field}.center_of_mass')
-    moments = _vector(node.get('inertia'), f'{field}.inertia', length=6)
+def _inertia(reader):
+    field = reader.field
+    mass = reader.number('mass', minimum=0.0)
+    com = reader.vector('center_of_mass', 3, default=None)
+    moments = reader.vector('inertia', 6, default=None)
     ixx, iyy, izz, ixy, ixz, iyz = moments
     inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
     eigenvalues = np.linalg.eigvalsh(inertia)
@@ -226,61 +193,46 @@ def platform_from_dict(document, source='platform'):
     """
     if not isinstance(document, dict) or not isinstance(document.get('platform'), dict):
         raise ConfigError(f'{source}: expected a top-level mapping "platform"')
-    root = document['platform']
-    field = 'platform'
-    legs_node = root.get('legs')
+    root = FieldReader(document['platform'], 'platform')
+    field = root.field
+    legs_node = root.mapping.get('legs')
     if not isinstance(legs_node, list) or len(legs_node) != NUMBER_OF_LEGS:
         raise ConfigError(f'{field}.legs: expected a list of {NUMBER_OF_LEGS} legs, '
                           f'got {legs_node!r:.80}')
     legs = []
     for index, leg_node in enumerate(legs_node):
-        leg_field = f'{field}.legs[{index}]'
-        if not isinstance(leg_node, dict):
-            raise ConfigError(f'{leg_field}: expected a mapping')
-        axis = _unit(_vector(leg_node.get('axis'), f'{leg_field}.axis'), f'{leg_field}.axis')
-        zero = _unit(_vector(leg_node.get('crank_zero_direction'),
-                             f'{leg_field}.crank_zero_direction'),
-                     f'{leg_field}.crank_zero_direction')
+        leg = FieldReader(leg_node, f'{field}.legs[{index}]')
+        axis = _unit(leg.vector('axis', 3, default=None), leg.name('axis'))
+        zero = _unit(leg.vector('crank_zero_direction', 3, default=None),
+                     leg.name('crank_zero_direction'))
         if abs(axis @ zero) > 1e-6:
-            raise ConfigError(f'{leg_field}.crank_zero_direction: must be perpendicular to '
+            raise ConfigError(f'{leg.name("crank_zero_direction")}: must be perpendicular to '
                               f'axis (dot product {axis @ zero:.3g})')
-        zero = _unit(zero - (axis @ zero) * axis, f'{leg_field}.crank_zero_direction')
+        zero = _unit(zero - (axis @ zero) * axis, leg.name('crank_zero_direction'))
         legs.append(LegGeometry(
-            pivot=_vector(leg_node.get('pivot'), f'{leg_field}.pivot'),
-            axis=axis, crank_zero_direction=zero,
-            endplate_joint=_vector(leg_node.get('endplate_joint'),
-                                   f'{leg_field}.endplate_joint')))
-    crank_node = _section(root, 'crank', field)
-    rod_node = _section(root, 'rod', field)
-    actuator_node = _section(root, 'actuator', field)
-    workspace_node = _section(root, 'workspace', field)
-    angle_limits = _vector(actuator_node.get('angle_limits_deg'),
-                           f'{field}.actuator.angle_limits_deg', length=2)
+            pivot=leg.vector('pivot', 3, default=None), axis=axis, crank_zero_direction=zero,
+            endplate_joint=leg.vector('endplate_joint', 3, default=None)))
+    crank, rod = root.section('crank'), root.section('rod')
+    actuator_node, workspace = root.section('actuator'), root.section('workspace')
+    angle_limits = actuator_node.vector('angle_limits_deg', 2, default=None)
     if not angle_limits[0] < angle_limits[1]:
         raise ConfigError(f'{field}.actuator.angle_limits_deg: lower must be below upper')
     actuator = ActuatorSpec(
-        torque_limit=_number(actuator_node, 'torque_limit', f'{field}.actuator',
-                             strictly_positive=True),
-        velocity_limit=_number(actuator_node, 'velocity_limit', f'{field}.actuator',
-                               strictly_positive=True),
+        torque_limit=actuator_node.number('torque_limit', strictly_positive=True),
+        velocity_limit=actuator_node.number('velocity_limit', strictly_positive=True),
         angle_limits=tuple(np.deg2rad(angle_limits)),
-        rotor_inertia=_number(actuator_node, 'rotor_inertia', f'{field}.actuator',
-                              minimum=0.0))
+        rotor_inertia=actuator_node.number('rotor_inertia', minimum=0.0))
     model = PlatformModel(
         legs=tuple(legs),
-        crank_length=_number(crank_node, 'length', f'{field}.crank', strictly_positive=True),
-        rod_length=_number(rod_node, 'length', f'{field}.rod', strictly_positive=True),
-        crank=_inertia(crank_node, f'{field}.crank'),
-        rod=_inertia(rod_node, f'{field}.rod'),
-        endplate=_inertia(_section(root, 'endplate', field), f'{field}.endplate'),
-        payload=_inertia(_section(root, 'payload', field), f'{field}.payload'),
+        crank_length=crank.number('length', strictly_positive=True),
+        rod_length=rod.number('length', strictly_positive=True),
+        crank=_inertia(crank), rod=_inertia(rod),
+        endplate=_inertia(root.section('endplate')), payload=_inertia(root.section('payload')),
         actuator=actuator,
-        gravity=_vector(root.get('gravity'), f'{field}.gravity'),
-        home_position=_vector(root.get('home_position'), f'{field}.home_position'),
-        workspace_translation=_number(workspace_node, 'translation', f'{field}.workspace',
-                                      minimum=0.0),
-        workspace_rotation=np.deg2rad(_number(workspace_node, 'rotation_deg',
-                                              f'{field}.workspace', minimum=0.0)))
+        gravity=root.vector('gravity', 3, default=None),
+        home_position=root.vector('home_position', 3, default=None),
+        workspace_translation=workspace.number('translation', minimum=0.0),
+        workspace_rotation=np.deg2rad(workspace.number('rotation_deg', minimum=0.0)))
     if model.moving_platform.mass <= 0.0:
         raise ConfigError(f'{field}.endplate.mass: endplate and payload must have mass')
     _check_home_reachable(model)

@@ -76,12 +76,13 @@ import sys
 
 import numpy as np
 
-from hinf_accel import identification, mseq, synthesis
+from hinf_accel import identification, mseq
 from parallel_platform.control import check_reference, DesiredState, pose_error
 from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
 from parallel_platform.lockstep import control_substeps, run_lockstep
 from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import AXIS_NAMES, load_default_platform
+from parallel_platform.processes import single_threaded_children
 from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
                                          ReferenceIntegratorConfig)
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
@@ -584,7 +585,7 @@ def single_axis_experiments(plant, duration, amplitudes=DEFAULT_AMPLITUDES,
                   order, washout_frequency, compensator) for axis in axes]
     results = [None] * len(axes)
     if jobs > 1 and len(axes) > 1:
-        with _pool(min(jobs, len(axes))) as pool, synthesis.single_threaded_children():
+        with _pool(min(jobs, len(axes))) as pool, single_threaded_children():
             futures = {pool.submit(_run_axis, *args): index
                        for index, args in enumerate(arguments)}
             for future in concurrent.futures.as_completed(futures):

@@ -13,15 +13,14 @@ path ``K F``; synthesis and verification both use it.
 """
 
 import dataclasses
-import multiprocessing
-import sys
 
 import control
 import numpy as np
 from scipy import linalg, optimize
 
+from hinf_accel.bounded_call import call_bounded
 from hinf_accel.frequency import log_grid, response
-from parallel_platform.processes import single_threaded_children
+from hinf_accel.state_space import balance_states, residualise_fast_modes
 
 #: Default size of the regularising epsilon channels (see `generalized_plant`).
 DEFAULT_EPSILON = 1e-3
@@ -322,26 +321,11 @@ def _solve(plant, nmeas, ncon, tolerance):
     return best[0], float(high), best[1], info
 
 
-def _hinfsyn_worker(a, b, c, d, nmeas, ncon, tolerance, connection):
-    """Child-process entry point: solve and send the result through a pipe."""
-    try:
-        controller, gamma, rcond, info = _solve(control.ss(a, b, c, d), nmeas, ncon,
-                                                tolerance)
-        connection.send(('ok', (np.asarray(controller.A), np.asarray(controller.B),
-                                np.asarray(controller.C), np.asarray(controller.D),
-                                gamma, rcond, info)))
-    except Exception as error:  # noqa: B902 - every solver failure is reported
-        connection.send(('error', f'{type(error).__name__}: {error}'))
-    finally:
-        connection.close()
-
-
-def _default_start_method():
-    """'forkserver' (cheap children, modules preloaded) where it exists, else 'spawn'."""
-    if sys.platform.startswith('linux') and \
-            'forkserver' in multiprocessing.get_all_start_methods():
-        return 'forkserver'
-    return 'spawn'
+def _solve_arrays(a, b, c, d, nmeas, ncon, tolerance):
+    """`_solve` on plain arrays, its controller as arrays (what the child process sends)."""
+    controller, gamma, rcond, info = _solve(control.ss(a, b, c, d), nmeas, ncon, tolerance)
+    return (np.asarray(controller.A), np.asarray(controller.B), np.asarray(controller.C),
+            np.asarray(controller.D), gamma, rcond, info)
 
 
 def hinfsyn_bounded(plant, nmeas, ncon, timeout=DEFAULT_TIMEOUT, start_method=None,
@@ -349,8 +333,8 @@ def hinfsyn_bounded(plant, nmeas, ncon, timeout=DEFAULT_TIMEOUT, start_method=No
     """Call `control.hinfsyn` in a child process with a wall-clock bound.
 
     SLICOT's SB10AD can spin without end on an ill-posed problem and cannot
-    be interrupted from Python; running it in a separate process lets the
-    caller kill it.
+    be interrupted from Python; running it in a separate process
+    (`hinf_accel.bounded_call.call_bounded`) lets the caller kill it.
 
     Parameters
     ----------
@@ -361,12 +345,9 @@ def hinfsyn_bounded(plant, nmeas, ncon, timeout=DEFAULT_TIMEOUT, start_method=No
     timeout : float, optional
         Seconds to wait for the child before killing it.
     start_method : {'forkserver', 'spawn'}, optional
-        Multiprocessing start method; forkserver on Linux by default (its
-        server preloads `control` so each child starts in milliseconds),
-        spawn elsewhere.  'fork' is not offered: forking a process with
-        threads (ROS executors, BLAS pools) is unsafe.  Either way a script
-        calling this must guard its top level with
-        ``if __name__ == '__main__':``.
+        See `hinf_accel.bounded_call.call_bounded` (forkserver on Linux,
+        preloading `control`; a script calling this must guard its top
+        level with ``if __name__ == '__main__':``).
     consistency_tolerance : float, optional
         Relative disagreement between hinfsyn's gamma and the swept norm of
         its own closed loop beyond which gamma is recomputed by verified
@@ -389,117 +370,19 @@ def hinfsyn_bounded(plant, nmeas, ncon, timeout=DEFAULT_TIMEOUT, start_method=No
     SynthesisError
         If the solver fails, the child dies, or the time bound is reached.
     """
-    method = start_method or _default_start_method()
-    if method not in ('forkserver', 'spawn'):
-        raise ValueError(f'start_method must be forkserver or spawn, got {method!r}')
-    context = multiprocessing.get_context(method)
-    if method == 'forkserver':
-        context.set_forkserver_preload(['control', 'numpy', 'hinf_accel.synthesis'])
-    receiver, sender = context.Pipe(duplex=False)
     arrays = [np.asarray(m, dtype=float) for m in (plant.A, plant.B, plant.C, plant.D)]
-    child = context.Process(target=_hinfsyn_worker,
-                            args=(*arrays, nmeas, ncon, consistency_tolerance, sender),
-                            daemon=True, name='hinfsyn')
-    with single_threaded_children():
-        child.start()
-    sender.close()
-    try:
-        if not receiver.poll(timeout):
-            raise SynthesisError(f'hinfsyn did not finish within {timeout:g} s; the child '
-                                 'process was killed (ill-posed problem?)')
-        try:
-            status, payload = receiver.recv()
-        except EOFError:
-            raise SynthesisError(f'hinfsyn child process died (exit code {child.exitcode})')
-    finally:
-        if child.is_alive():
-            child.terminate()
-            child.join(2.0)
-            if child.is_alive():
-                child.kill()
-        child.join(2.0)
-        receiver.close()
+    status, payload = call_bounded(_solve_arrays, (*arrays, nmeas, ncon, consistency_tolerance),
+                                   timeout, 'hinfsyn', start_method,
+                                   preload=('control', 'numpy', 'hinf_accel.synthesis'))
+    if status == 'timeout':
+        raise SynthesisError(f'hinfsyn did not finish within {timeout:g} s; the child '
+                             'process was killed (ill-posed problem?)')
+    if status == 'died':
+        raise SynthesisError(f'hinfsyn child process died (exit code {payload})')
     if status != 'ok':
         raise SynthesisError(f'hinfsyn failed: {payload}')
     ak, bk, ck, dk, gamma, rcond, info = payload
     return control.ss(ak, bk, ck, dk), gamma, rcond, info
-
-
-def balance_states(system):
-    """Diagonal state scaling that equalises row and column norms of ``A``.
-
-    Parameters
-    ----------
-    system : control.StateSpace
-        Any state-space system.
-
-    Returns
-    -------
-    control.StateSpace
-        Same transfer function, better-conditioned matrices
-        (`scipy.linalg.matrix_balance` without permutation).
-
-    Notes
-    -----
-    Without it the companion-form realisation of ``G_m`` (entries up to
-    ``wn^2 / T``) drives SB10AD's gamma iteration to report gammas a factor
-    ten below the norm its own closed loop has.
-    """
-    a = np.asarray(system.A, dtype=float)
-    if a.size == 0:
-        return system
-    _, (scale, _) = linalg.matrix_balance(a, permute=False, separate=True)
-    return control.ss(a * (scale[np.newaxis, :] / scale[:, np.newaxis]),
-                      np.asarray(system.B) / scale[:, np.newaxis],
-                      np.asarray(system.C) * scale[np.newaxis, :], system.D,
-                      inputs=system.input_labels, outputs=system.output_labels)
-
-
-def residualise_fast_modes(system, cutoff):
-    """Remove modes faster than a cutoff by singular perturbation.
-
-    Parameters
-    ----------
-    system : control.StateSpace
-        Continuous-time system.
-    cutoff : float
-        Modes with ``|lambda| > cutoff`` (rad/s) are residualised: their
-        states are set to their quasi-steady values, which keeps the DC gain
-        and moves their effect into the feedthrough.
-
-    Returns
-    -------
-    reduced : control.StateSpace
-        System with only the slow modes.
-    removed : int
-        Number of modes removed.
-
-    Notes
-    -----
-    The regularising epsilon channel makes the solver's estimator put one
-    mode near ``1 / eps^2`` rad/s; it is far outside the band of a sampled
-    controller and would map to ``z = -1`` under Tustin.
-    """
-    a, b, c, d = (np.asarray(m, dtype=float) for m in (system.A, system.B, system.C, system.D))
-    n = a.shape[0]
-    if n == 0:
-        return system, 0
-    t, z, slow = linalg.schur(a, output='real', sort=lambda re, im: np.hypot(re, im) <= cutoff)
-    if slow == n:
-        return system, 0
-    # In Schur coordinates A = [[A11, A12], [0, A22]]; decouple with X
-    # solving A11 X - X A22 = -A12 so that diag(A11, A22) remains.
-    a_t = t
-    b_t = z.T @ b
-    c_t = c @ z
-    a11, a12, a22 = a_t[:slow, :slow], a_t[:slow, slow:], a_t[slow:, slow:]
-    x = linalg.solve_sylvester(a11, -a22, -a12)
-    b1 = b_t[:slow] - x @ b_t[slow:]
-    b2 = b_t[slow:]
-    c1 = c_t[:, :slow]
-    c2 = c_t[:, :slow] @ x + c_t[:, slow:]
-    d_reduced = d - c2 @ linalg.solve(a22, b2)
-    return control.ss(a11, b1, c1, d_reduced), n - slow
 
 
 def _lft_norm(plant, controller, omega=None):

@@ -6,6 +6,7 @@ import pytest
 
 from hinf_accel import synthesis, two_dof, weights
 from hinf_accel.frequency import log_grid, response
+from hinf_accel.state_space import residualise_fast_modes
 
 PLANT = (control.tf([1e4], [1.0, 2 * 0.05 * 100.0, 1e4])
          * control.tf([1.0], [0.004, 1.0]))
@@ -116,7 +117,7 @@ def test_residualisation_keeps_slow_behaviour():
     slow = control.tf([1.0], [1.0, 1.0])
     fast = control.tf([1e5], [1.0, 1e5])
     system = control.ss(slow * fast)
-    reduced, removed = synthesis.residualise_fast_modes(system, 1e3)
+    reduced, removed = residualise_fast_modes(system, 1e3)
     assert removed == 1 and reduced.nstates == 1
     omega = log_grid(0.01, 100.0, 20)
     np.testing.assert_allclose(response(reduced, omega), response(system, omega),

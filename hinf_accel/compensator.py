@@ -265,7 +265,7 @@ class AccelerationCompensator:
         One entry per axis (six for surge, sway, heave, roll, pitch, yaw):
         an `AxisCompensator` or a sequence of them, innermost first.  The
         innermost stage drives the dynamic controller; each outer stage (a
-        later design round of `hinf_accel.design.iterate_design`) gives its
+        later design round of `hinf_accel.iteration.iterate`) gives its
         command as the reference of the stage inside it.
 
     Examples
@@ -328,6 +328,55 @@ class AccelerationCompensator:
                 value = stage.step(value, measured[index], bool(fresh[index]))
             command[index] = value
         return command
+
+
+def build_compensator(stages_per_axis, lower=-np.inf, upper=np.inf, transition_time=0.05,
+                      enabled=True):
+    """Run-time compensator from discrete filters.
+
+    Parameters
+    ----------
+    stages_per_axis : sequence of sequence of DiscreteFilter
+        Per axis, the stages innermost first (an empty sequence makes that
+        axis a pass-through).
+    lower, upper : float or array_like, optional
+        Output limits per axis (m/s^2 or rad/s^2).
+    transition_time : float, optional
+        Bumpless fade time, s.
+    enabled : bool, optional
+        Enable every stage.
+
+    Returns
+    -------
+    AccelerationCompensator
+    """
+    count = len(stages_per_axis)
+    lower = np.broadcast_to(np.asarray(lower, dtype=float), (count,))
+    upper = np.broadcast_to(np.asarray(upper, dtype=float), (count,))
+    axes = []
+    for index, stages in enumerate(stages_per_axis):
+        chain = [AxisCompensator(stage, lower[index], upper[index], transition_time,
+                                 enabled=enabled) for stage in stages]
+        if not chain:
+            chain = [_PassThrough()]
+        axes.append(chain)
+    return AccelerationCompensator(axes)
+
+
+class _PassThrough:
+    """Stage that returns its reference (axis without a design)."""
+
+    def step(self, reference, measured, measurement_fresh=True):
+        return float(reference)
+
+    def enable(self):
+        pass
+
+    def disable(self):
+        pass
+
+    def reset(self):
+        pass
 
 
 def frequency_mismatch(k_hat, filter_, omega):

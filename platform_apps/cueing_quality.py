@@ -94,7 +94,7 @@ def run_chain(specific_force, angular_velocity, preset='road_car', plant=None,
     -------
     ChainRecord
     """
-    from hinf_accel.design import default_design_path, load_design
+    from hinf_accel.design_file import default_design_path, load_design
     from hinf_accel.platform_plant import SimulatedPlatformPlant
 
     plant = plant or SimulatedPlatformPlant()

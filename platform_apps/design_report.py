@@ -123,7 +123,7 @@ def plot_closed_loop(result, path):
 
     Parameters
     ----------
-    result : hinf_accel.workflow.WorkflowResult
+    result : hinf_accel.iteration.IterationResult
         Design run.
     path : str or os.PathLike
         PNG file.

@@ -12,14 +12,14 @@ Commands (``hinf_design [command] [options]``)::
               analogues, cross-coupling, and the record as a log that
               ``design --from-log`` accepts
     design    one design (no verification) from --from-log FILE, the log of
-              a real platform (format: `hinf_accel.workflow`), or from a
+              a real platform (format: `hinf_accel.design_logs.load_log`), or from a
               fresh identification of the simulated platform
 
 ``--from-log FILE`` without a command means ``design --from-log FILE``.
 
 Files: the design file (``--config``, default
 ``config/acceleration_feedback.yaml``: the versioned file the run-time
-compensator and the ROS node load with `hinf_accel.design.load_design`),
+compensator and the ROS node load with `hinf_accel.design_file.load_design`),
 and in the report folder (``--out``, default ``out/hinf_design``)
 ``figure8_<axis>.png``, ``weights.png``, ``closed_loop.png``,
 ``cross_coupling.png``, ``summary.txt`` and ``identification_log.npz``.
@@ -71,7 +71,7 @@ def _parser():
 
 
 class _Progress:
-    """tqdm bar fed by the workflow's progress callbacks."""
+    """tqdm bar fed by the iteration's progress callbacks."""
 
     def __init__(self, total, quiet):
         from tqdm import tqdm
@@ -95,20 +95,21 @@ def _default_jobs():
 
 
 def _write_outputs(result, arguments, experiments=None):
-    from hinf_accel import workflow
-    from hinf_accel.design import default_design_path
+    from hinf_accel.design_file import default_design_path
+    from hinf_accel.design_logs import save_log
+    from hinf_accel.design_result import save_result
     from platform_apps import design_report as report
 
     config = arguments.config or default_design_path()
     if any(result.stages):
-        workflow.save_result(config, result)
+        save_result(config, result)
         written = [config]
     else:
         written = []
     arguments.out.mkdir(parents=True, exist_ok=True)
     if experiments is not None:
         log = arguments.out / 'identification_log.npz'
-        workflow.save_log(log, experiments)
+        save_log(log, experiments)
         written.append(log)
     if not arguments.no_plots:
         written.extend(report.write_report(result, arguments.out))
@@ -128,19 +129,19 @@ def _coupling_text(coupling):
 
 
 def _run_identify(arguments, settings, jobs, quiet):
-    from hinf_accel import identification, platform_plant, workflow
+    from hinf_accel import identification, platform_plant
+    from hinf_accel.design_logs import save_log
+    from hinf_accel.platform_iteration import SingleAxisExperiments
     from platform_apps import design_report as report
     from parallel_platform.model import AXIS_NAMES
 
     plant = platform_plant.SimulatedPlatformPlant()
     progress = _Progress(len(AXIS_NAMES), quiet)
     try:
-        experiments = platform_plant.single_axis_experiments(
-            plant, settings.duration, settings.amplitudes, settings.hold_samples,
-            settle_time=settings.settle_time, lead_time=settings.lead_time,
-            washout_frequency=settings.washout_frequency, jobs=jobs, progress=progress)
+        measurement = SingleAxisExperiments(plant, settings, jobs).measure(progress=progress)
     finally:
         progress.close()
+    experiments = measurement.experiments
     arguments.out.mkdir(parents=True, exist_ok=True)
     lines = [f'{"axis":<6} {"K":>6} {"wn [rad/s]":>10} {"zeta":>6} {"T [ms]":>7} '
              f'{"delay":>5} {"fit %":>6}']
@@ -152,11 +153,11 @@ def _run_identify(arguments, settings, jobs, quiet):
                      f'{p.delay_samples:>5d} {ident.fit_percent:>6.1f}')
         if not arguments.no_plots:
             report.plot_figure8(ident, axis, arguments.out / f'figure8_{name}.png')
-    coupling = experiments.cross_coupling()
+    coupling = measurement.cross_coupling
     if not arguments.no_plots:
         report.plot_cross_coupling(coupling, arguments.out / 'cross_coupling.png')
     log = arguments.out / 'identification_log.npz'
-    workflow.save_log(log, experiments)
+    save_log(log, experiments)
     mode = plant.dominant_mode()
     text = '\n'.join(lines + [_coupling_text(coupling),
                               f'simulator dominant mode: {mode.frequency:.1f} rad/s'])
@@ -198,12 +199,14 @@ def main(argv=None):
 
     import dataclasses
 
-    from hinf_accel import workflow
+    from hinf_accel import design_logs, platform_iteration
+    from hinf_accel.design_result import summary_table
+    from hinf_accel.iteration import DEFAULT_SPEC
 
-    settings = workflow.ExperimentSettings()
+    settings = platform_iteration.ExperimentSettings()
     if arguments.duration is not None:
         settings = dataclasses.replace(settings, duration=arguments.duration)
-    spec = workflow.DEFAULT_SPEC
+    spec = DEFAULT_SPEC
     if arguments.spec is not None:
         spec = dataclasses.replace(spec, max_tracking_error=arguments.spec)
     jobs = arguments.jobs or _default_jobs()
@@ -216,8 +219,9 @@ def main(argv=None):
     if command == 'design' and arguments.from_log is not None:
         progress = _Progress(6, quiet)
         try:
-            result = workflow.design_from_log(arguments.from_log, spec=spec, progress=progress)
-        except (OSError, workflow.LogError) as error:
+            result = design_logs.design_from_log(arguments.from_log, spec=spec,
+                                                 progress=progress)
+        except (OSError, design_logs.LogError) as error:
             progress.close()
             print(f'hinf_design: {error}', file=sys.stderr)
             return 2
@@ -229,9 +233,9 @@ def main(argv=None):
         rounds = arguments.rounds if verify else 1
         progress = _Progress(6 * (rounds + int(verify)) + 6 * rounds, quiet)
         try:
-            result = workflow.iterate_on_platform(_plant(arguments.rate_hz), rounds=rounds,
-                                                  spec=spec, settings=settings, jobs=jobs,
-                                                  progress=progress, verify=verify)
+            result = platform_iteration.iterate_on_platform(
+                _plant(arguments.rate_hz), rounds=rounds, spec=spec, settings=settings,
+                jobs=jobs, progress=progress, verify=verify)
         except ReferenceRejected as error:
             print(f'hinf_design: under dynamic control alone an experiment left the '
                   f'workspace ({error}); lower the excitation amplitudes', file=sys.stderr)
@@ -240,7 +244,7 @@ def main(argv=None):
             progress.close()
         experiments = result.rounds[0].experiments
     written = _write_outputs(result, arguments, experiments)
-    text = '\n'.join(filter(None, [workflow.summary_table(result),
+    text = '\n'.join(filter(None, [summary_table(result),
                                    _coupling_text(result.cross_coupling)]))
     arguments.out.mkdir(parents=True, exist_ok=True)
     (arguments.out / 'summary.txt').write_text(text + '\n')

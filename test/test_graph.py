@@ -13,7 +13,7 @@ import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 import yaml
 
-from hinf_accel.design import load_design
+from hinf_accel.design_file import load_design
 from hinf_accel.platform_plant import SimulatedPlatformPlant
 from parallel_platform.driving.profiles import make_profile
 from parallel_platform.model import load_default_platform

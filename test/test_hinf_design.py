@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import yaml
 
-from hinf_accel import design, mseq, two_dof
+from hinf_accel import design, design_file, iteration, mseq, synthetic_iteration, two_dof
+from hinf_accel.compensator import build_compensator
 from hinf_accel.synthetic import AxisTruth, SyntheticPlatform
 from hinf_reference import state_space_cost
 
@@ -72,7 +73,7 @@ def test_design_tracks_on_the_true_sampled_plant(axis_design):
     time = np.arange(0.0, 1.0, DT)
     reference = 5.0 * np.sin(2.0 * np.pi * 2.0 * time) * np.minimum(time / 0.2, 1.0)
     bare = plant.run(reference[:, np.newaxis])[:, 0]
-    compensator = design.build_compensator([[axis_design.discrete]], transition_time=0.0)
+    compensator = build_compensator([[axis_design.discrete]], transition_time=0.0)
     compensated = plant.run(reference[:, np.newaxis], compensator=compensator)[:, 0]
     wanted = np.ravel(control.forced_response(
         control.c2d(control.ss(two_dof.desired_response()), DT), U=reference).outputs)
@@ -95,9 +96,9 @@ def test_reference_band_caps_bandwidth(record):
 def test_save_and_load_round_trip(tmp_path, axis_design, record):
     path = tmp_path / 'design.yaml'
     designs = [axis_design, None, [axis_design, axis_design], axis_design, None, axis_design]
-    document = design.save_design(path, designs)
-    loaded = design.load_design(path)
-    assert loaded.schema_version == design.SCHEMA_VERSION
+    document = design_file.save_design(path, designs)
+    loaded = design_file.load_design(path)
+    assert loaded.schema_version == design_file.SCHEMA_VERSION
     assert loaded.dt == DT
     assert [len(chain) for chain in loaded.axes] == [1, 0, 2, 1, 0, 1]
     stage = document['axes'][0]['stages'][0]
@@ -110,9 +111,9 @@ def test_save_and_load_round_trip(tmp_path, axis_design, record):
     np.testing.assert_array_equal(loaded.axes[0][0].discrete.a, axis_design.discrete.a)
     np.testing.assert_array_equal(loaded.axes[0][0].discrete.d, axis_design.discrete.d)
     # The file's compensator behaves exactly like one built from the design.
-    direct = design.build_compensator([[d.discrete for d in (entry if isinstance(entry, list)
-                                                             else [entry] if entry else [])]
-                                       for entry in designs])
+    direct = build_compensator([[d.discrete for d in (entry if isinstance(entry, list)
+                                                      else [entry] if entry else [])]
+                                for entry in designs])
     from_file = loaded.compensator()
     rng = np.random.default_rng(2)
     for reference, measured in zip(rng.normal(size=(300, 6)), rng.normal(size=(300, 6))):
@@ -135,11 +136,11 @@ def test_save_and_load_round_trip(tmp_path, axis_design, record):
 ])
 def test_loader_names_the_bad_field(tmp_path, axis_design, mutate, field):
     path = tmp_path / 'design.yaml'
-    document = copy.deepcopy(design.save_design(path, [axis_design] * 6))
+    document = copy.deepcopy(design_file.save_design(path, [axis_design] * 6))
     mutate(document)
     path.write_text(yaml.safe_dump(document))
-    with pytest.raises(design.DesignFileError, match=field):
-        design.load_design(path)
+    with pytest.raises(design_file.DesignFileError, match=field):
+        design_file.load_design(path)
 
 
 def test_iterate_design_meets_the_spec():
@@ -152,8 +153,8 @@ def test_iterate_design_meets_the_spec():
     np.fill_diagonal(coupling, 0.0)
     plant = SyntheticPlatform(axes, DT, delay_samples=1, noise_std=0.05, coupling=coupling,
                               seed=9)
-    spec = design.IterationSpec(max_tracking_error=0.25, band=(1.0, 150.0))
-    result = design.iterate_design(plant.run, rounds=2, spec=spec, duration=20.0)
+    spec = iteration.IterationSpec(max_tracking_error=0.25, band=(1.0, 150.0))
+    result = synthetic_iteration.iterate_design(plant.run, rounds=2, spec=spec, duration=20.0)
     first, last = result.rounds[0], result.rounds[-1]
     assert not np.any(first.satisfied)            # the bare platform rings
     assert np.all(first.tracking_error > 3.0)

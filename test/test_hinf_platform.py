@@ -13,10 +13,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hinf_accel import design, mseq, workflow
+from hinf_accel import design, design_logs, mseq, platform_iteration
+from hinf_accel.design_file import default_design_path, load_design, save_design
 from hinf_accel.platform_plant import (axis_excitation, PlantSettings, SimulatedPlatformPlant,
                                        single_axis_experiments, washout)
-from hinf_accel.design import default_design_path
 from hinf_reference import state_space_cost
 from parallel_platform.control import ReferenceRejected
 from parallel_platform.model import AXIS_NAMES
@@ -24,7 +24,7 @@ from platform_apps import hinf_design as cli
 from platform_apps.step_test import step_test
 
 AXES = AXIS_NAMES
-SETTINGS = workflow.ExperimentSettings()
+SETTINGS = platform_iteration.ExperimentSettings()
 
 
 @pytest.fixture(scope='module')
@@ -45,15 +45,15 @@ def designs(experiments):
     result = []
     for axis in range(len(AXES)):
         result.append(design.design_axis(*experiments.record(axis), experiments.dt,
-                                         workflow.PLATFORM_DESIGN_OPTIONS))
+                                         design.PLATFORM_DESIGN_OPTIONS))
     return result
 
 
 @pytest.fixture(scope='module')
 def design_file(designs, tmp_path_factory):
     path = tmp_path_factory.mktemp('design') / 'acceleration_feedback.yaml'
-    design.save_design(path, designs)
-    return design.load_design(path)
+    save_design(path, designs)
+    return load_design(path)
 
 
 # -- the plant interface -------------------------------------------------------------------
@@ -235,7 +235,7 @@ def test_figure10_step_test_with_feedback(plant, design_file):
 def test_committed_design_file_meets_figure10_and_is_small(plant):
     path = default_design_path()
     assert path.stat().st_size < 200_000
-    loaded = design.load_design(path)
+    loaded = load_design(path)
     assert [len(chain) >= 1 for chain in loaded.axes] == [True] * len(AXES)
     for chain in loaded.axes:
         for stage in chain:
@@ -258,13 +258,13 @@ def test_platform_experiments_command_runs_figure10(tmp_path, capsys):
 
 def test_design_from_a_log_with_the_command_line_tool(experiments, designs, tmp_path, capsys):
     log = tmp_path / 'log.npz'
-    workflow.save_log(log, experiments)
+    design_logs.save_log(log, experiments)
     config = tmp_path / 'feedback.yaml'
     status = cli.main(['--from-log', str(log), '--config', str(config), '--out',
                        str(tmp_path / 'report'), '--quiet'])
     output = capsys.readouterr().out
     assert status == 0
-    loaded = design.load_design(config)
+    loaded = load_design(config)
     for axis, chain in enumerate(loaded.axes):
         # The log holds exactly the fixture's records: the same designs.
         assert chain[0].raw['data_sha256'] == designs[axis].data_sha256
@@ -284,17 +284,17 @@ def test_csv_log_and_its_errors(tmp_path):
     header = ','.join(['time'] + [f'ref_{a}' for a in AXES] + [f'meas_{a}' for a in AXES]
                       + ['axis'])
     np.savetxt(path, table, delimiter=',', header=header, comments='')
-    log = workflow.load_log(path)
+    log = design_logs.load_log(path)
     assert log.dt == pytest.approx(1e-3)
     assert log.segments(2) == [(0, 2000)] and log.segments(0) == []
     np.testing.assert_array_equal(log.record(2)[0], table[:, 3])
     np.savetxt(path, table[:, :10], delimiter=',')
-    with pytest.raises(workflow.LogError, match='13 or 14 columns'):
-        workflow.load_log(path)
+    with pytest.raises(design_logs.LogError, match='13 or 14 columns'):
+        design_logs.load_log(path)
     table[5, 0] = 0.5
     np.savetxt(path, table, delimiter=',')
-    with pytest.raises(workflow.LogError, match='uniformly spaced'):
-        workflow.load_log(path)
+    with pytest.raises(design_logs.LogError, match='uniformly spaced'):
+        design_logs.load_log(path)
 
 
 def test_plant_settings_are_validated():

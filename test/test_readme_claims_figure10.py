@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from hinf_accel import design
-from hinf_accel.design import default_design_path
+from hinf_accel.design_file import default_design_path, load_design
 from platform_apps.step_test import step_test
 from parallel_platform.model import load_default_platform
 
@@ -92,7 +91,7 @@ class ConstructedPlant:
 @pytest.fixture(scope='module')
 def result():
     plant = ConstructedPlant()
-    outcome = step_test(plant, design.load_design(default_design_path()))
+    outcome = step_test(plant, load_design(default_design_path()))
     return plant, outcome
 
 

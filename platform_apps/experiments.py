@@ -1,26 +1,7 @@
-"""The seed's experiments (Figures 6, 7 and 10) on the simulated platform.
+"""The seed's Figures 6, 7 and 10 on the simulated platform: plots, metrics table, JSON.
 
-Run ``python -m platform_apps.experiments [figure6|figure7|figure10|all] [--out DIR]
-[--json PATH]`` (``make run``). Each experiment writes a PNG and the command
-prints a metrics table (and with ``--json`` writes the metrics as JSON, which
-``tools/readme_report.py`` turns into the README's tables).
-
-* Figure 6: heave reference +10 m/s^2 for 0.1 s then -10 m/s^2 for 0.1 s;
-  endplate height from forward kinematics of the encoder angles (as the seed
-  measured it) under plain PD position control and under dynamic control with
-  the same gains, and beside it the true endplate height the simulator knows
-  (the encoders read the motor side of the compliant transmission, so the
-  two differ by the transmission's flex).
-* Figure 7: heave reference +5 m/s^2 for 0.2 s then -5 m/s^2 for 0.2 s;
-  endplate acceleration measured by the IMU under dynamic control, with the
-  vibration of the compliant transmission near the dominant mode and the lag.
-* Figure 10: the Figure 7 reference again, with the H-infinity acceleration
-  feedback of ``config/acceleration_feedback.yaml`` (written by
-  ``hinf_design``) in the loop, beside dynamic control alone
-  (:mod:`platform_apps.step_test`).
-
-Both motions are centred on home (they start half their travel below it)
-so that they stay inside the +-0.15 m workspace.
+``platform_experiments [figure6|figure7|figure10|all] [--out DIR] [--json PATH]``
+(``make figures``); ``tools/readme_report.py`` turns the JSON into the README's tables.
 """
 
 import argparse
@@ -31,7 +12,7 @@ import sys
 
 import numpy as np
 
-from hinf_accel.design import default_design_path
+from hinf_accel.design_file import default_design_path
 from hinf_accel.platform_plant import SimulatedPlatformPlant
 from parallel_platform.control_config import (load_default_dynamic_control_config,
                                               load_dynamic_control_config)
@@ -199,7 +180,15 @@ class Figure7Result:
 
 
 def figure6(setup):
-    """Seed Figure 6: PD position control against dynamic control, same gains."""
+    """Seed Figure 6: PD position control against dynamic control, same gains.
+
+    Heave reference +10 m/s^2 for 0.1 s then -10 m/s^2 for 0.1 s, centred on
+    home (it starts half its travel below, so it stays inside the +-0.15 m
+    workspace). The endplate height comes from forward kinematics of the
+    encoder angles, as the seed measured it, and beside it the true height
+    the simulator knows: the encoders read the motor side of the compliant
+    transmission, so the two differ by the transmission's flex.
+    """
     records, metrics = {}, {}
     for kind in ('pd', 'dynamic'):
         record, start_index, _ = run_step_experiment(setup, FIGURE6_LEVELS,
@@ -210,7 +199,12 @@ def figure6(setup):
 
 
 def figure7(setup):
-    """Seed Figure 7: IMU acceleration under dynamic control."""
+    """Seed Figure 7: IMU acceleration under dynamic control.
+
+    Heave reference +5 m/s^2 for 0.2 s then -5 m/s^2 for 0.2 s, centred on
+    home; the IMU-measured endplate acceleration shows the vibration of the
+    compliant transmission near the dominant mode, and the lag.
+    """
     record, start_index, simulator = run_step_experiment(setup, FIGURE7_LEVELS,
                                                          FIGURE7_DURATIONS, 'dynamic')
     mode = simulator.dominant_mode() if simulator.compliant else None

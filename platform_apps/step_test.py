@@ -1,30 +1,11 @@
-"""The seed's Figure 10: the +-5 m/s^2 heave step test with acceleration feedback.
-
-The reference of Figure 7 (+5 m/s^2 heave for 0.2 s, then -5 m/s^2 for
-0.2 s, centred on home) is run twice on the simulated platform: under
-dynamic control alone, and with the H-infinity compensator of a design file
-(``config/acceleration_feedback.yaml`` by default) in the loop.  Both are
-judged against the desired response: the reference filtered by the
-heave ``G_D`` of the design (eq. 9, 100 rad/s).
-
-Metrics, from the first step to the end of the record, with the measured
-acceleration aligned to the instant it describes (the IMU sample available
-at ``t_k`` is the one of ``t_k-1``):
-
-* ``rms_error``: RMS of measured minus ``G_D``-filtered reference, heave;
-* ``vibration_db``: power of that error in the band 0.7-1.3 times the
-  simulator's dominant mode (Hann-windowed periodogram, i.e. the mean
-  square of the band-limited error), in dB re 1 (m/s^2)^2;
-* ``cross_axis``: RMS of each of the five other measured axes over the RMS
-  of the measured heave (m/s^2 and rad/s^2 compared as numbers, as the
-  seed's "influence of the cross terms").
-"""
+"""The seed's Figure 10: the +-5 m/s^2 heave step test with and without acceleration feedback."""
 
 import dataclasses
 
 import numpy as np
 
-from hinf_accel import design, two_dof
+from hinf_accel import two_dof
+from hinf_accel.design_file import default_design_path, DesignFile, load_design
 from hinf_accel.platform_plant import SimulatedPlatformPlant
 from parallel_platform.trajectories import heave_step_accelerations
 from parallel_platform.model import AXIS_NAMES, HEAVE
@@ -53,8 +34,8 @@ class StepTestResult:
     reference : ndarray, shape (n, 6)
         The reference, aligned.
     metrics : dict
-        Per case (``'dynamic'``, ``'feedback'``) the figures of the module
-        docstring, plus ``'rms_ratio'`` and ``'vibration_reduction_db'``.
+        Per case (``'dynamic'``, ``'feedback'``) the figures of `step_test`
+        (Notes), plus ``'rms_ratio'`` and ``'vibration_reduction_db'``.
     mode_frequency : float
         Dominant mode of the simulator, rad/s.
     desired_bandwidth : float
@@ -111,7 +92,7 @@ def step_test(plant=None, design_file=None, levels=step_runs.FIGURE7_LEVELS,
     plant : hinf_accel.platform_plant.SimulatedPlatformPlant, optional
         Default: the YAML files of ``config/``.  Its start pose is replaced
         by the centred start of the motion.
-    design_file : str, os.PathLike or hinf_accel.design.DesignFile, optional
+    design_file : str, os.PathLike or hinf_accel.design_file.DesignFile, optional
         Default: `default_design_path`.
     levels, durations : sequence of float, optional
         Heave acceleration steps [m/s^2] and their durations [s].
@@ -119,12 +100,32 @@ def step_test(plant=None, design_file=None, levels=step_runs.FIGURE7_LEVELS,
     Returns
     -------
     StepTestResult
+
+    Notes
+    -----
+    The reference of Figure 7 (+5 m/s^2 heave for 0.2 s, then -5 m/s^2 for
+    0.2 s, centred on home) runs twice on the simulated platform: under
+    dynamic control alone, and with the H-infinity compensator of the design
+    file in the loop. Both are judged against the desired response: the
+    reference filtered by the heave ``G_D`` of the design (eq. 9, 100 rad/s).
+
+    Metrics, from the first step to the end of the record, with the measured
+    acceleration aligned to the instant it describes (the IMU sample available
+    at ``t_k`` is the one of ``t_k-1``):
+
+    * ``rms_error``: RMS of measured minus ``G_D``-filtered reference, heave;
+    * ``vibration_db``: power of that error in the band 0.7-1.3 times the
+      simulator's dominant mode (Hann-windowed periodogram, i.e. the mean
+      square of the band-limited error), in dB re 1 (m/s^2)^2;
+    * ``cross_axis``: RMS of each of the five other measured axes over the RMS
+      of the measured heave (m/s^2 and rad/s^2 compared as numbers, as the
+      seed's "influence of the cross terms").
     """
     plant = plant or SimulatedPlatformPlant()
     if design_file is None:
-        design_file = design.default_design_path()
-    if not isinstance(design_file, design.DesignFile):
-        design_file = design.load_design(design_file)
+        design_file = default_design_path()
+    if not isinstance(design_file, DesignFile):
+        design_file = load_design(design_file)
     dt = plant.dt
     if abs(design_file.dt - dt) > 1e-12:
         raise ValueError(f'design is for dt={design_file.dt}, the plant runs at {dt}')

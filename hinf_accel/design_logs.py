@@ -169,7 +169,7 @@ def save_log(path, experiments):
     ----------
     path : str or os.PathLike
         Output ``.npz`` file.
-    experiments : hinf_accel.platform_plant.AxisExperiments
+    experiments : hinf_accel.axis_experiments.AxisExperiments
         Records to write, concatenated in experiment order.
     """
     reference = []

@@ -60,7 +60,7 @@ class Measurement:
         Sampling period, s.
     experiments : object or None
         The round's raw records, kept as `RoundResult.experiments` (e.g.
-        `hinf_accel.platform_plant.AxisExperiments`).
+        `hinf_accel.axis_experiments.AxisExperiments`).
     cross_coupling : hinf_accel.identification.CrossCoupling or None
         Measured without a compensator, if the provider can (the result
         keeps round 0's).

@@ -2,7 +2,7 @@
 
 import dataclasses
 
-from hinf_accel import iteration, platform_plant
+from hinf_accel import axis_experiments, iteration
 from hinf_accel.design import PLATFORM_DESIGN_OPTIONS
 from parallel_platform.model import AXIS_NAMES
 
@@ -33,7 +33,7 @@ class ExperimentSettings:
     settle_time : float
         Start of the excitation dropped (transients), s.
     washout_frequency : float
-        See `hinf_accel.platform_plant.washout`, rad/s.
+        See `hinf_accel.axis_experiments.washout`, rad/s.
     """
 
     duration: float = 8.0
@@ -53,7 +53,7 @@ class SingleAxisExperiments:
     """Measurement provider of `hinf_accel.iteration.iterate`: one experiment per axis.
 
     Each round excites one axis at a time with a washed-out M-sequence
-    (`hinf_accel.platform_plant.single_axis_experiments`), the compensator
+    (`hinf_accel.axis_experiments.single_axis_experiments`), the compensator
     of the stages so far in the loop; the record of an axis is its own
     experiment.
 
@@ -95,7 +95,7 @@ class SingleAxisExperiments:
             If an experiment leaves the workspace.
         """
         settings = self.settings
-        experiments = platform_plant.single_axis_experiments(
+        experiments = axis_experiments.single_axis_experiments(
             self.plant, settings.duration, settings.amplitudes, settings.hold_samples,
             settle_time=settings.settle_time, lead_time=settings.lead_time,
             washout_frequency=settings.washout_frequency, compensator=compensator,

@@ -12,14 +12,15 @@ import pinocchio as pin
 from parallel_platform.control import DesiredState, pose_error
 
 
-def anchor_acceleration(frequency, position, rotation, twist, integrator):
-    """The anchor ``alpha``: a critically damped pull of an integrator towards a pose and twist.
+def anchor_terms(frequency, position, rotation, twist, integrator):
+    """The two terms of the anchor ``alpha = w^2 e + 2 w (v - v_i)``: the pull and its damping.
 
-    ``alpha = w^2 e + 2 w (v - v_i)``, ``e`` the pose error of the
-    integrator's pose against ``(position, rotation)`` (base-frame axes) and
-    ``v - v_i`` the twist error: added to the acceleration the integrator
-    integrates, its pose follows the target below ``w`` and the acceleration
-    passes through above it.
+    ``e`` is the pose error of the integrator's pose against ``(position,
+    rotation)`` (base-frame axes) and ``v - v_i`` the twist error: added to the
+    acceleration the integrator integrates, ``alpha`` makes its pose follow
+    the target below ``w`` (critically damped) and lets the acceleration pass
+    through above it.  The terms come separately so that each caller keeps
+    its order of summation (and the committed design's numbers, to the bit).
 
     Parameters
     ----------
@@ -32,12 +33,18 @@ def anchor_acceleration(frequency, position, rotation, twist, integrator):
 
     Returns
     -------
-    numpy.ndarray, shape (6,)
-        ``alpha`` [m/s^2, rad/s^2].
+    tuple of numpy.ndarray, shape (6,)
+        ``w^2 e`` and ``2 w (v - v_i)`` [m/s^2, rad/s^2].
     """
     return (frequency ** 2 * pose_error(position, rotation, integrator.position,
-                                        integrator.rotation)
-            + 2.0 * frequency * (twist - integrator.twist))
+                                        integrator.rotation),
+            2.0 * frequency * (twist - integrator.twist))
+
+
+def anchor_acceleration(frequency, position, rotation, twist, integrator):
+    """The anchor ``alpha`` of `anchor_terms`, summed [m/s^2, rad/s^2], shape (6,)."""
+    pull, damping = anchor_terms(frequency, position, rotation, twist, integrator)
+    return pull + damping
 
 
 @dataclass(frozen=True)
@@ -122,9 +129,9 @@ class ReferenceIntegrator:
         acceleration = np.asarray(acceleration, dtype=float)
         frequency = self.config.anchor_frequency
         if anchor is not None and frequency > 0.0:
-            error = pose_error(anchor.position, anchor.rotation, self.position, self.rotation)
-            acceleration = (acceleration + frequency ** 2 * error
-                            + 2.0 * frequency * (anchor.twist - self.twist))
+            pull, damping = anchor_terms(frequency, anchor.position, anchor.rotation,
+                                         anchor.twist, self)
+            acceleration = acceleration + pull + damping
         reference = self.state(acceleration)
         h = self.config.period
         self.position = self.position + self.twist[:3] * h + 0.5 * acceleration[:3] * h * h

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from hinf_accel import design, design_logs, mseq, platform_iteration
+from hinf_accel.axis_experiments import axis_excitation, single_axis_experiments, washout
 from hinf_accel.design_file import default_design_path, load_design, save_design
-from hinf_accel.platform_plant import (axis_excitation, PlantSettings, SimulatedPlatformPlant,
-                                       single_axis_experiments, washout)
+from hinf_accel.platform_plant import PlantSettings, SimulatedPlatformPlant
 from hinf_reference import state_space_cost
 from parallel_platform.control import ReferenceRejected
 from parallel_platform.model import AXIS_NAMES

@@ -25,9 +25,9 @@ import time
 import numpy as np
 
 from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
-from parallel_platform.trajectories import sine_trajectory
 from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
+from parallel_platform.trajectories import sine_trajectory
 
 TARGET_REAL_TIME_FACTOR = 2.0
 

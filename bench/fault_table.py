@@ -23,15 +23,15 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
-from parallel_platform.trajectories import sine_trajectory
 from parallel_platform.control import DesiredState
+from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
 from parallel_platform.drive import DriveState, load_default_drive_limits, MotorDrive
 from parallel_platform.guards import (ForwardKinematicsHold, load_default_guard_config,
                                       WorkspaceGuard)
 from parallel_platform.kinematics import KinematicsError
 from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
+from parallel_platform.trajectories import sine_trajectory
 
 #: Fault scenarios, in table order.
 SCENARIOS = ('operator_disable', 'command_stream_stops', 'joint_state_stream_stops',

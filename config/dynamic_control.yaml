@@ -1,7 +1,7 @@
 # Dynamic (resolved acceleration) control, seed eq. 3: K_P = omega_n^2, K_D = 2 zeta omega_n.
 #
 # Gains per task axis, for the compliant plant of config/simulator.yaml with one
-# period of actuation delay (parallel_platform.closed_loop.sampled_closed_loop
+# period of actuation delay (parallel_platform.sampled_loop.sampled_closed_loop
 # gives the loop's eigenvalues; test/test_simulator.py checks them):
 # - these gains were first chosen for an earlier layout whose structure swung
 #   on the transmission springs at 12 rad/s (motors held) and went unstable at

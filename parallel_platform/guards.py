@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from parallel_platform.config import FieldReader
+from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
+                                      read_config_document)
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics
-from parallel_platform.config import ConfigError, default_config_dir, read_config_document
 
 NUMBER_OF_ACTUATORS = 6
 

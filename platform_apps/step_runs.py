@@ -6,9 +6,9 @@ import numpy as np
 
 from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
 from parallel_platform.lockstep import run_closed_loop
-from parallel_platform.trajectories import vertical_acceleration_steps
 from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
+from parallel_platform.trajectories import vertical_acceleration_steps
 
 FIGURE6_LEVELS = (10.0, -10.0)      # m/s^2
 FIGURE6_DURATIONS = (0.1, 0.1)      # s

@@ -7,8 +7,8 @@ import numpy as np
 from hinf_accel import two_dof
 from hinf_accel.design_file import default_design_path, DesignFile, load_design
 from hinf_accel.platform_plant import SimulatedPlatformPlant
-from parallel_platform.trajectories import heave_step_accelerations
 from parallel_platform.model import AXIS_NAMES, HEAVE
+from parallel_platform.trajectories import heave_step_accelerations
 from platform_apps import step_runs
 from platform_apps.plotting import headless_pyplot
 

@@ -12,17 +12,17 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import SetBool
 
 from hinf_accel.design_file import DesignFileError, load_design
+from parallel_platform.config import default_config_dir
 from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_platform
-from parallel_platform.config import default_config_dir
+from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
+                                         ReferenceIntegratorConfig)
+from parallel_platform.simulator import load_simulator_config
 from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array,
                                     OK, ParameterError, ParameterSpec, Rejections,
                                     run_node, sim_time_parameter, WARN)
 from platform_nodes.stamps import StampedBuffer, subscribe_references
-from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
-                                         ReferenceIntegratorConfig)
-from parallel_platform.simulator import load_simulator_config
 
 PARAMETERS = (
     ParameterSpec('rate_hz', control_rate_hz, 'control rate [Hz]; the design file must be '

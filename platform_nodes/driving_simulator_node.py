@@ -6,12 +6,12 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
+from parallel_platform.config import default_config_dir
 from parallel_platform.driving.motion import VehicleMotion
 from parallel_platform.driving.profiles import PROFILES
 from parallel_platform.driving.sources import (make_source, SourceError, SourceSettings,
                                                SOURCES, TELEMETRY_DECODERS)
 from parallel_platform.model import load_platform
-from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, OK,
                                     ParameterError, ParameterSpec, Rejections,

@@ -11,21 +11,21 @@ import pinocchio as pin
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from parallel_platform.control_config import load_dynamic_control_config
 from parallel_platform.config import default_config_dir
 from parallel_platform.control import DesiredState
+from parallel_platform.control_config import load_dynamic_control_config
 from parallel_platform.guards import (ForwardKinematicsHold, is_from_future, is_stale,
                                       load_guard_config, WorkspaceGuard)
 from parallel_platform.kinematics import KinematicsError
 from parallel_platform.leg_executors import build_dynamic_controller, LEG_EXECUTORS
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import load_platform
+from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, ERROR,
                                     OK, ParameterError, ParameterSpec,
                                     Rejections, run_node, sim_time_parameter, WARN)
 from platform_nodes.stamps import buffering, StampedBuffer, subscribe_references
-from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 
 PARAMETERS = (
     ParameterSpec('rate_hz', control_rate_hz, 'control rate, the rate of the joint states [Hz]',

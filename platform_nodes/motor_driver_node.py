@@ -8,10 +8,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
+from parallel_platform.config import default_config_dir
 from parallel_platform.drive import DriveState, load_drive_limits, MotorDrive
 from parallel_platform.loop_statistics import SampleWindow
 from parallel_platform.model import load_platform
-from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, ERROR,
                                     OK, ParameterSpec, Rejections, run_node,

@@ -11,14 +11,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Bool
 
+from parallel_platform.config import default_config_dir
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import load_platform
-from parallel_platform.config import default_config_dir
+from parallel_platform.simulator import load_simulator_config, PlatformSimulator
 from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array,
                                     OK, ParameterError, ParameterSpec, Rejections,
                                     run_node, WARN)
-from parallel_platform.simulator import load_simulator_config, PlatformSimulator
 
 PARAMETERS = (
     ParameterSpec('mode', 'realtime', 'realtime: free-run on the steady clock, latest torque '

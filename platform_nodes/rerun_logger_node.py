@@ -22,10 +22,10 @@ from sensor_msgs.msg import Imu, JointState
 
 from hinf_accel import two_dof
 from hinf_accel.design_file import load_design
+from parallel_platform.config import default_config_dir
 from parallel_platform.kinematics import PlatformKinematics
 from parallel_platform.loop_statistics import SampleWindow
 from parallel_platform.model import load_platform
-from parallel_platform.config import default_config_dir
 from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, guarded,
                                     OK, ParameterError, ParameterSpec, Rejections,

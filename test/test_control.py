@@ -5,11 +5,11 @@ import pinocchio as pin
 import pytest
 import yaml
 
+from parallel_platform.config import default_config_dir
 from parallel_platform.control import (check_reference, ControlGains, DesiredState,
                                        JointPDController, pose_error,
                                        ReferenceRejected, ResolvedAccelerationController)
 from parallel_platform.model import load_default_platform
-from parallel_platform.config import default_config_dir
 from platform_reference import ReferencePlatform
 
 PERIOD = 1e-3

@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 import yaml
 
+from parallel_platform.config import ConfigError, default_config_dir
 from parallel_platform.control import check_reference, pose_error
 from parallel_platform.driving import scenarios
 from parallel_platform.driving.cueing import ClassicalWashout
@@ -15,7 +16,6 @@ from parallel_platform.driving.cueing_config import (cueing_config_from_dict, lo
                                                      preset_names)
 from parallel_platform.dynamics import build_leg_chains
 from parallel_platform.model import load_default_platform
-from parallel_platform.config import ConfigError, default_config_dir
 
 PERIOD = 0.001
 REST = np.array([0.0, 0.0, 9.81])

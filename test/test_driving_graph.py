@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from parallel_platform.driving.motion import STANDARD_GRAVITY
-from platform_apps.cueing_quality import agreement, SIGNAL_FLOOR
-from parallel_platform.driving.scenarios import load_built_in
 from parallel_platform.driving.pcap import write_pcap
+from parallel_platform.driving.scenarios import load_built_in
 from parallel_platform.driving.sources import make_source, SourceSettings
 from parallel_platform.model import load_default_platform
+from platform_apps.cueing_quality import agreement, SIGNAL_FLOOR
 from test_driving_sources import scenario_capture
 from test_telemetry import beamng_packet, outsim_packet
 

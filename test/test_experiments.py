@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from parallel_platform.kinematics import PlatformKinematics
 from platform_apps import experiments
 from platform_apps.experiments import (best_lag, ExperimentSetup, figure6, figure7,
                                        spectral_peak)
-from parallel_platform.kinematics import PlatformKinematics
 
 TARGET_MODE = 100.0  # rad/s
 

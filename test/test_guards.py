@@ -8,13 +8,13 @@ import pinocchio as pin
 import pytest
 import yaml
 
+from parallel_platform.config import ConfigError, default_config_dir
 from parallel_platform.control import DesiredState
 from parallel_platform.guards import (check_joint_names, check_vector, ForwardKinematicsHold,
                                       guard_config_from_dict, is_from_future, is_stale,
                                       load_default_guard_config, load_guard_config,
                                       WorkspaceGuard)
 from parallel_platform.model import load_default_platform
-from parallel_platform.config import ConfigError, default_config_dir
 
 NAMES = tuple(f'actuator_{index}' for index in range(6))
 

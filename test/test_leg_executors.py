@@ -10,9 +10,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
-from parallel_platform.trajectories import sine_trajectory
 from parallel_platform.control import DesiredState, ResolvedAccelerationController
+from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
 from parallel_platform.dynamics import SerialLegExecutor, VirtualCutInverseDynamics
 from parallel_platform.kinematics import KinematicsError
 from parallel_platform.leg_executors import (build_dynamic_controller, FusedLegExecutor,
@@ -20,6 +19,7 @@ from parallel_platform.leg_executors import (build_dynamic_controller, FusedLegE
                                              SharedMemoryPoolLegExecutor)
 from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import PlatformSimulator
+from parallel_platform.trajectories import sine_trajectory
 
 RELATIVE = 1e-10
 WAIT = 30.0  # bound on every wait for a process [s]; never reached when all is well

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import yaml
 
-from parallel_platform.model import load_platform, platform_from_dict
 from parallel_platform.config import ConfigError, default_config_dir
+from parallel_platform.model import load_platform, platform_from_dict
 
 
 @pytest.fixture(scope='module')

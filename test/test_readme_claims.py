@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import yaml
 
+from parallel_platform.config import default_config_dir
 from parallel_platform.dynamics import VirtualCutInverseDynamics
 from parallel_platform.model import load_default_platform
-from parallel_platform.config import default_config_dir
 from platform_reference import ReferencePlatform
 
 GRAVITY = 9.81

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from hinf_accel.design_file import default_design_path, load_design
-from platform_apps.step_test import step_test
 from parallel_platform.model import load_default_platform
+from platform_apps.step_test import step_test
 
 DT = 1e-3
 MODE = 100.0            # rad/s, the stand-in's dominant mode

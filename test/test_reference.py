@@ -3,9 +3,9 @@
 import numpy as np
 import pinocchio as pin
 
-from parallel_platform.trajectories import vertical_acceleration_steps
 from parallel_platform.control import DesiredState
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
+from parallel_platform.trajectories import vertical_acceleration_steps
 
 RATE = 1000.0
 

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from parallel_platform.driving.motion import STANDARD_GRAVITY, VehicleMotion
 from parallel_platform.config import ConfigError, default_config_dir
+from parallel_platform.driving.motion import STANDARD_GRAVITY, VehicleMotion
 
 #: Column names of a scenario CSV file (header row required), in order.
 CSV_COLUMNS = ('time', 'specific_force_x', 'specific_force_y', 'specific_force_z',

@@ -802,7 +802,7 @@ axes:
       robust_stability: 0.85955298125935, tracking_frequency_error: 0.018892434103172127, tracking_step_error: 0.011195569120738491,
       discrete_mismatch: 0.25784763828529383, fit_percent: 90.64015596711853}
 provenance:
-  tool: hinf_design (platform_apps.hinf_design)
+  tool: hinf_design (hinf_accel.cli)
   source:
     plant: parallel_platform simulator (config/simulator.yaml, config/dynamic_control.yaml)
     plant_settings: {anchor_frequency: 0.5, angular_filter_frequency: 300.0, rest_time: 1.0, tare_accelerometer: true,

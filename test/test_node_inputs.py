@@ -91,6 +91,30 @@ def test_parameter_spec_names_the_parameter_and_its_range():
         vector.check([0.0] * 5)
 
 
+def test_every_loop_node_takes_the_control_rate_declared_once():
+    """rate_hz defaults to config/dynamic_control.yaml's rate (read here with PyYAML alone)."""
+    import importlib
+    from platform_nodes.runtime import control_rate_hz, declare_parameters
+    declared = yaml.safe_load((REPO / 'config' / 'dynamic_control.yaml').read_text())
+    for module in ('platform_simulator_node', 'motor_driver_node', 'dynamics_control_node',
+                   'acceleration_feedback_node', 'driving_simulator_node', 'rerun_logger_node'):
+        specs = importlib.import_module(f'platform_nodes.{module}').PARAMETERS
+        assert [spec.default for spec in specs if spec.name == 'rate_hz'] == [control_rate_hz]
+    for name in ('nodes.yaml', 'rerun_logger_node.yaml'):
+        for node, section in yaml.safe_load((REPO / 'config' / name).read_text()).items():
+            assert 'rate_hz' not in section['ros__parameters'], f'{name}: {node} restates it'
+    context = rclpy.Context()
+    rclpy.init(context=context, args=[], domain_id=43)
+    try:
+        node = rclpy.create_node('rate_probe', context=context)
+        spec = ParameterSpec('rate_hz', control_rate_hz, 'control rate', bounds=(50.0, 2000.0))
+        values = declare_parameters(node, [spec])
+        assert values['rate_hz'] == float(declared['dynamic_control']['rate'])
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def test_stamped_buffer_exact_and_latest():
     buffer = StampedBuffer(capacity=4)
     for stamp in (30, 10, 20, 40, 50):

@@ -1,39 +1,4 @@
-"""Run-time acceleration compensator: the discretised 2-DOF controller per axis.
-
-Discretisation is Tustin (bilinear), prewarped at the identified resonance.
-Tustin maps the open left half-plane onto the open unit disc, so a stable
-``K_hat`` stays stable, it keeps the DC gain (the steady state ``u = r / K``
-of the feed-forward is exact), and it adds no half-sample delay, unlike a
-zero-order-hold equivalent, which matters inside a feedback loop whose phase
-margin is already eaten by a one-sample actuation delay.  Its frequency
-warping ``w_d = (2 / dt) atan(w dt / 2)`` is cancelled exactly at the prewarp
-frequency; the structural mode, which the feedback has to damp, is the
-frequency where that accuracy is needed.
-
-Per sample the filter costs two small matrix-vector products:
-
-    x[k+1] = A x[k] + B [r; y] + L (u_applied - u[k]),   u[k] = C x[k] + D [r; y]
-
-Features (all per axis):
-
-* pass-through: while disabled, or when the measurement is stale, the
-  output is the reference itself (clipped to the limits only if it is
-  outside them); on a stale measurement the controller state is frozen and
-  its last correction fades out over `transition_time` (at once if that is
-  0), so a dropped sample does not kick the platform;
-* bumpless transfer: on enabling (and on a fresh measurement after a stale
-  one) the state is set to the steady state for the present reference and
-  ``y = r`` (the nominal closed-loop steady state, ``G_D(0) = 1``), and the
-  output fades from the reference to the controller output with a
-  raised-cosine weight over `transition_time`; disabling fades back the same
-  way;
-* output limits with observer-based anti-windup (Astrom & Wittenmark,
-  Computer-Controlled Systems, sec. 9.4): the state update is corrected by
-  ``L (u_applied - u)`` so that, when saturated, the controller states follow
-  the command actually applied; ``L`` is the steady-state Kalman gain of
-  ``(A, C)`` (dual discrete Riccati equation), so ``A - L C`` is stable and
-  the states cannot wind up, and the correction is zero while unsaturated.
-"""
+"""Run-time acceleration compensator: the discretised 2-DOF controller per axis."""
 
 import dataclasses
 
@@ -89,6 +54,18 @@ def discretise(k_hat, dt, prewarp_frequency=None):
     -------
     DiscreteFilter
         Plain numpy matrices.
+
+    Notes
+    -----
+    Tustin (bilinear), prewarped at the identified resonance.  Tustin maps the
+    open left half-plane onto the open unit disc, so a stable ``K_hat`` stays
+    stable, it keeps the DC gain (the steady state ``u = r / K`` of the
+    feed-forward is exact), and it adds no half-sample delay, unlike a
+    zero-order-hold equivalent, which matters inside a feedback loop whose phase
+    margin is already eaten by a one-sample actuation delay.  Its frequency
+    warping ``w_d = (2 / dt) atan(w dt / 2)`` is cancelled exactly at the prewarp
+    frequency; the structural mode, which the feedback has to damp, is the
+    frequency where that accuracy is needed.
     """
     if k_hat.ninputs != 2 or k_hat.noutputs != 1:
         raise ValueError('k_hat must have two inputs (r, y) and one output')
@@ -142,6 +119,31 @@ class AxisCompensator:
         unsaturated output (for comparison only).
     enabled : bool, optional
         Start enabled (with a fade-in on the first sample).
+
+    Notes
+    -----
+    Per sample the filter costs two small matrix-vector products::
+
+        x[k+1] = A x[k] + B [r; y] + L (u_applied - u[k]),   u[k] = C x[k] + D [r; y]
+
+    * pass-through: while disabled, or when the measurement is stale, the
+      output is the reference itself (clipped to the limits only if it is
+      outside them); on a stale measurement the controller state is frozen and
+      its last correction fades out over `transition_time` (at once if that is
+      0), so a dropped sample does not kick the platform;
+    * bumpless transfer: on enabling (and on a fresh measurement after a stale
+      one) the state is set to the steady state for the present reference and
+      ``y = r`` (the nominal closed-loop steady state, ``G_D(0) = 1``), and the
+      output fades from the reference to the controller output with a
+      raised-cosine weight over `transition_time`; disabling fades back the same
+      way;
+    * output limits with observer-based anti-windup (Astrom & Wittenmark,
+      Computer-Controlled Systems, sec. 9.4): the state update is corrected by
+      ``L (u_applied - u)`` so that, when saturated, the controller states follow
+      the command actually applied; ``L`` is the steady-state Kalman gain of
+      ``(A, C)`` (dual discrete Riccati equation, `anti_windup_gain`), so
+      ``A - L C`` is stable and the states cannot wind up, and the correction is
+      zero while unsaturated.
 
     Examples
     --------

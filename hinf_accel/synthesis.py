@@ -1,16 +1,4 @@
-"""Mixed-sensitivity H-infinity synthesis of the acceleration feedback K.
-
-The cost is eq. (8) of Yamane et al.,
-
-    J = || [ W_T K (1 + G_m K)^-1 G_m ;  W_S G_m (1 + K G_m)^-1 ] ||_inf < 1,
-
-i.e. ``W_T`` times the input complementary sensitivity ``T_i`` (robust
-stability against ``G = G_m (1 + Delta)``, ``|Delta| <= |W_T|``) stacked on
-``W_S`` times ``S G_m`` (response to a disturbance at the plant input, which
-includes the resonance peak of ``G_m``).  With the sensor filter ``F`` of
-the 2-DOF structure in the loop, ``K`` above stands for the whole feedback
-path ``K F``; synthesis and verification both use it.
-"""
+"""Mixed-sensitivity H-infinity synthesis of the acceleration feedback K (eq. 8), verified."""
 
 import dataclasses
 
@@ -126,6 +114,17 @@ def generalized_plant(model, w_t, w_s, sensor_filter=None, control_epsilon=DEFAU
 
     Notes
     -----
+    The cost is eq. (8) of Yamane et al.::
+
+        J = || [ W_T K (1 + G_m K)^-1 G_m ;  W_S G_m (1 + K G_m)^-1 ] ||_inf < 1,
+
+    i.e. ``W_T`` times the input complementary sensitivity ``T_i`` (robust
+    stability against ``G = G_m (1 + Delta)``, ``|Delta| <= |W_T|``) stacked
+    on ``W_S`` times ``S G_m`` (response to a disturbance at the plant input,
+    which includes the resonance peak of ``G_m``).  With the sensor filter
+    ``F`` of the 2-DOF structure in the loop, ``K`` above stands for the whole
+    feedback path ``K F``; synthesis and verification both use it.
+
     Written as explicit block matrices rather than with
     `control.interconnect` so that the state order, and hence the rank tests
     of `check_rank_conditions`, are easy to read.

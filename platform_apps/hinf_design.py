@@ -1,41 +1,39 @@
 """``hinf_design``: identify -> design -> verify -> save, on the simulated platform or a log.
 
-Commands (``hinf_design [command] [options]``)::
-
-    iterate   (default) on the simulated platform: single-axis M-sequence
-              experiments, a third-order model and an H-infinity design per
-              axis, the experiments again with the compensator in the loop
-              (verification), another design stage for the axes that miss
-              the spec, up to --rounds rounds; writes the design file and
-              the report
-    identify  the experiments and the identification only: Figure 8
-              analogues, cross-coupling, and the record as a log that
-              ``design --from-log`` accepts
-    design    one design (no verification) from --from-log FILE, the log of
-              a real platform (format: `hinf_accel.design_logs.load_log`), or from a
-              fresh identification of the simulated platform
-
-``--from-log FILE`` without a command means ``design --from-log FILE``.
-
-Files: the design file (``--config``, default
-``config/acceleration_feedback.yaml``: the versioned file the run-time
-compensator and the ROS node load with `hinf_accel.design_file.load_design`),
-and in the report folder (``--out``, default ``out/hinf_design``)
-``figure8_<axis>.png``, ``weights.png``, ``closed_loop.png``,
-``cross_coupling.png``, ``summary.txt`` and ``identification_log.npz``.
-
-Exit status: 0 when the design file was written and the spec holds (or
-the design was not verified: ``design``), 1 when it was written but the
-spec does not hold on every axis after the last round, 2 on bad arguments
-or data.  The top level imports nothing heavy, so that the solver's child
-processes start fast.
+``hinf_design --help`` lists the commands, the files written and the exit status.
 """
 
 import argparse
 from pathlib import Path
 import sys
 
+# The top level imports nothing heavy, so that the solver's child processes start fast.
+
 COMMANDS = ('iterate', 'identify', 'design')
+
+EPILOG = """commands:
+  iterate   (default) on the simulated platform: single-axis M-sequence
+            experiments, a third-order model and an H-infinity design per
+            axis, the experiments again with the compensator in the loop
+            (verification), another design stage for the axes that miss the
+            spec, up to --rounds rounds; writes the design file and the report
+  identify  the experiments and the identification only: Figure 8 analogues,
+            cross-coupling, and the record as a log that design --from-log
+            accepts
+  design    one design (no verification) from --from-log FILE, the log of a
+            real platform (format: hinf_accel.design_logs.load_log), or from a
+            fresh identification of the simulated platform
+  --from-log FILE without a command means design --from-log FILE.
+
+files: the design file (--config, default config/acceleration_feedback.yaml:
+  the versioned file the run-time compensator and the ROS node load with
+  hinf_accel.design_file.load_design), and in the report folder (--out,
+  default out/hinf_design) figure8_<axis>.png, weights.png, closed_loop.png,
+  cross_coupling.png, summary.txt and identification_log.npz.
+
+exit status: 0 when the design file was written and the spec holds (or the
+  design was not verified: design), 1 when it was written but the spec does
+  not hold on every axis after the last round, 2 on bad arguments or data."""
 
 
 def _parser():
@@ -43,7 +41,8 @@ def _parser():
         prog='hinf_design',
         description='H-infinity acceleration feedback (Yamane et al., section 4): identify '
                     'the dynamically controlled platform axis by axis with M-sequences, '
-                    'design, verify and save the compensator.')
+                    'design, verify and save the compensator.',
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('command', nargs='?', choices=COMMANDS, default=None,
                         help='iterate (default), identify, or design')
     parser.add_argument('--from-log', type=Path, metavar='FILE',

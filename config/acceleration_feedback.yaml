@@ -2,7 +2,6 @@ schema: hinf_accel/design
 schema_version: 1
 created: '2026-12-14T19:54:54.156476+00:00'
 dt: 0.001
-control_rate_hz: 1000.0
 axes:
 - name: surge
   stages:

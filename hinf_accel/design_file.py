@@ -100,7 +100,6 @@ def save_design(path, designs, dt=None, created=None):
         'schema_version': SCHEMA_VERSION,
         'created': created.isoformat(),
         'dt': float(dt),
-        'control_rate_hz': float(1.0 / dt),
         'axes': [{'name': name, 'stages': [_stage_record(stage) for stage in chain]}
                  for name, chain in zip(AXIS_NAMES, stages)],
     }
@@ -261,9 +260,10 @@ def load_design(path):
     except ValueError:
         raise DesignFileError(f'file.created: not an ISO 8601 time stamp: {created!r}')
     dt = _number(document, 'dt', 'file', positive=True)
-    rate = _number(document, 'control_rate_hz', 'file', positive=True)
-    if abs(rate * dt - 1.0) > 1e-9:
-        raise DesignFileError(f'file.control_rate_hz: {rate} does not match dt = {dt}')
+    if 'control_rate_hz' in document:   # written by earlier versions: the same period, restated
+        rate = _number(document, 'control_rate_hz', 'file', positive=True)
+        if abs(rate * dt - 1.0) > 1e-9:
+            raise DesignFileError(f'file.control_rate_hz: {rate} does not match dt = {dt}')
     axes = _require(document, 'axes', 'file')
     if not isinstance(axes, list) or len(axes) != len(AXIS_NAMES):
         raise DesignFileError(f'file.axes: expected a list of {len(AXIS_NAMES)} axes')

@@ -9,15 +9,9 @@ from parallel_platform.config import default_config_dir
 from parallel_platform.control import (check_reference, ControlGains, DesiredState,
                                        JointPDController, pose_error,
                                        ReferenceRejected, ResolvedAccelerationController)
-from parallel_platform.model import load_default_platform
 from platform_reference import ReferencePlatform
 
 PERIOD = 1e-3
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 def test_pose_error_is_the_rotation_vector_on_so3(platform):

@@ -15,15 +15,9 @@ from parallel_platform.driving.cueing import ClassicalWashout
 from parallel_platform.driving.cueing_config import (cueing_config_from_dict, load_cueing_config,
                                                      preset_names)
 from parallel_platform.dynamics import build_leg_chains
-from parallel_platform.model import load_default_platform
 
 PERIOD = 0.001
 REST = np.array([0.0, 0.0, 9.81])
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

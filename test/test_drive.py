@@ -11,14 +11,8 @@ from parallel_platform.config import ConfigError, default_config_dir
 from parallel_platform.drive import (DriveState, drive_limits_from_dict,
                                      load_default_drive_limits, load_drive_limits, MotorDrive)
 from parallel_platform.kinematics import PlatformKinematics
-from parallel_platform.model import load_default_platform
 
 PERIOD = 0.001
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

@@ -3,13 +3,7 @@
 import numpy as np
 import pytest
 
-from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

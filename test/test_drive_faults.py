@@ -22,7 +22,6 @@ import numpy as np
 import pytest
 
 from parallel_platform.drive import DriveState, load_default_drive_limits, MotorDrive
-from parallel_platform.model import load_default_platform
 
 _SPEC = importlib.util.spec_from_file_location(
     'fault_table', Path(__file__).resolve().parents[1] / 'bench' / 'fault_table.py')
@@ -33,11 +32,6 @@ CONTROLLED_STOPS = ('operator_disable', 'command_stream_stops', 'nan_command_bur
                     'controller_kinematics_fails')
 WITHOUT_FAULT = ('operator_disable', 'reference_far_outside')
 BRAKE_STOPS = ('joint_state_stream_stops', 'inconsistent_joint_reading')
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

@@ -15,16 +15,10 @@ from parallel_platform.driving.pcap import read_pcap, write_pcap
 from parallel_platform.driving.profiles import make_profile
 from parallel_platform.driving.scenarios import load_built_in
 from parallel_platform.driving.sources import make_source, SourceError, SourceSettings
-from parallel_platform.model import load_default_platform
 from test_telemetry import beamng_packet, outsim_packet
 
 RATE = 1000.0
 PERIOD = 1.0 / RATE
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 def beamng_for(specific_force, angular_velocity):

@@ -10,14 +10,9 @@ from parallel_platform.closed_chain import ClosedChainPlatform
 from parallel_platform.dynamics import SerialLegExecutor, VirtualCutInverseDynamics
 from parallel_platform.kinematics import retract
 from parallel_platform.leg_executors import ProcessPoolLegExecutor
-from parallel_platform.model import load_default_platform, RigidBodyInertia
+from parallel_platform.model import RigidBodyInertia
 
 STATES = 60
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

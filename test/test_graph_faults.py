@@ -505,11 +505,6 @@ class Record:
 
 
 @pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
-
-
-@pytest.fixture(scope='module')
 def limits(platform):
     return load_default_drive_limits(platform)
 

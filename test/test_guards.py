@@ -14,14 +14,8 @@ from parallel_platform.guards import (check_joint_names, check_vector, ForwardKi
                                       guard_config_from_dict, is_from_future, is_stale,
                                       load_default_guard_config, load_guard_config,
                                       WorkspaceGuard)
-from parallel_platform.model import load_default_platform
 
 NAMES = tuple(f'actuator_{index}' for index in range(6))
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

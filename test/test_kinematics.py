@@ -12,12 +12,6 @@ from parallel_platform.leg_chain import LOCAL_WORLD_ALIGNED
 
 
 @pytest.fixture(scope='module')
-def platform():
-    from parallel_platform.model import load_default_platform
-    return load_default_platform()
-
-
-@pytest.fixture(scope='module')
 def kinematics(platform):
     return PlatformKinematics(platform)
 

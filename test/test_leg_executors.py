@@ -17,17 +17,11 @@ from parallel_platform.kinematics import KinematicsError
 from parallel_platform.leg_executors import (build_dynamic_controller, FusedLegExecutor,
                                              LEG_EXECUTORS, make_leg_executor,
                                              SharedMemoryPoolLegExecutor)
-from parallel_platform.model import load_default_platform
 from parallel_platform.simulator import PlatformSimulator
 from parallel_platform.trajectories import sine_trajectory
 
 RELATIVE = 1e-10
 WAIT = 30.0  # bound on every wait for a process [s]; never reached when all is well
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

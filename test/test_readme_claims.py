@@ -14,7 +14,6 @@ import yaml
 
 from parallel_platform.config import default_config_dir
 from parallel_platform.dynamics import VirtualCutInverseDynamics
-from parallel_platform.model import load_default_platform
 from platform_reference import ReferencePlatform
 
 GRAVITY = 9.81
@@ -25,11 +24,6 @@ WORKSPACE = np.array([0.15, 0.15, 0.15, 0.26, 0.26, 0.26])
 @pytest.fixture(scope='module')
 def document():
     return yaml.safe_load((default_config_dir() / 'platform.yaml').read_text())
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

@@ -15,7 +15,6 @@ from parallel_platform.control_config import (build_controller, dynamic_control_
 from parallel_platform.dynamics import VirtualCutInverseDynamics
 from parallel_platform.lockstep import run_closed_loop
 from parallel_platform.measurement import imu_acceleration_in_base
-from parallel_platform.model import load_default_platform
 from parallel_platform.sampled_loop import sampled_closed_loop
 from parallel_platform.simulator import (load_default_simulator_config, load_simulator_config,
                                          PlatformSimulator, simulator_config_from_dict)
@@ -23,11 +22,6 @@ from parallel_platform.trajectories import (acceleration_trajectory, hold_trajec
                                             sine_trajectory, vertical_acceleration_steps)
 
 TARGET_MODE = 100.0  # rad/s, seed Figures 7 and 8
-
-
-@pytest.fixture(scope='module')
-def platform():
-    return load_default_platform()
 
 
 @pytest.fixture(scope='module')

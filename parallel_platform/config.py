@@ -26,6 +26,28 @@ def read_config_document(path, what):
         raise ConfigError(f'{path}: cannot read {what} file: {error}') from error
 
 
+def load_config_file(path, what, from_dict, *arguments, **options):
+    """Read a configuration file and build its configuration: one loader for every file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file holds, for the error message (``"cannot read <what> file"``).
+    from_dict : callable
+        ``from_dict(document, *arguments, source=str(path), **options)``, e.g.
+        `parallel_platform.model.platform_from_dict`.
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read or parsed, or (from ``from_dict``) a field is
+        invalid; the message starts with the path.
+    """
+    path = Path(path)
+    return from_dict(read_config_document(path, what), *arguments, source=str(path), **options)
+
+
 def default_config_dir():
     """Return the ``config/`` folder: installed share folder, else the source tree."""
     try:

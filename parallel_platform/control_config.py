@@ -1,12 +1,11 @@
 """The dynamic controller from ``config/dynamic_control.yaml``: its settings and construction."""
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
-                                      read_config_document)
+                                      load_config_file)
 from parallel_platform.control import (ControlGains, JointPDController,
                                        ResolvedAccelerationController)
 from parallel_platform.dynamics import VirtualCutInverseDynamics
@@ -80,9 +79,7 @@ def dynamic_control_config_from_dict(document, source='dynamic_control'):
 
 def load_dynamic_control_config(path):
     """Load a :class:`DynamicControlConfig` from a YAML file."""
-    path = Path(path)
-    document = read_config_document(path, 'dynamic control')
-    return dynamic_control_config_from_dict(document, source=str(path))
+    return load_config_file(path, 'dynamic control', dynamic_control_config_from_dict)
 
 
 def load_default_dynamic_control_config():

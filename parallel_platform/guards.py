@@ -2,13 +2,12 @@
 
 from dataclasses import dataclass, replace
 import math
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
-                                      read_config_document)
+                                      load_config_file)
 from parallel_platform.kinematics import KinematicsError, PlatformKinematics
 
 NUMBER_OF_ACTUATORS = 6
@@ -95,9 +94,7 @@ def guard_config_from_dict(document, source='guards'):
 
 def load_guard_config(path):
     """Load a :class:`GuardConfig` from a YAML file such as ``config/guards.yaml``."""
-    path = Path(path)
-    document = read_config_document(path, 'guards')
-    return guard_config_from_dict(document, source=str(path))
+    return load_config_file(path, 'guards', guard_config_from_dict)
 
 
 def load_default_guard_config():

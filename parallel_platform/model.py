@@ -2,12 +2,11 @@
 
 from dataclasses import dataclass
 import math
-from pathlib import Path
 
 import numpy as np
 
 from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
-                                      read_config_document)
+                                      load_config_file)
 
 NUMBER_OF_LEGS = 6
 
@@ -270,9 +269,7 @@ def load_platform(path):
     ConfigError
         If the file cannot be parsed or a field is invalid (the message names it).
     """
-    path = Path(path)
-    document = read_config_document(path, 'platform')
-    return platform_from_dict(document, source=str(path))
+    return load_config_file(path, 'platform', platform_from_dict)
 
 
 def load_default_platform():

@@ -2,12 +2,11 @@
 
 from dataclasses import dataclass
 import math
-from pathlib import Path
 
 import numpy as np
 
 from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
-                                      read_config_document)
+                                      load_config_file)
 from parallel_platform.model import load_default_platform
 
 #: Actuators (one crank each) of the platform.
@@ -252,9 +251,7 @@ def load_drive_limits(path, platform=None):
     parallel_platform.config.ConfigError
         If the file cannot be read or a field is invalid (the message names it).
     """
-    path = Path(path)
-    document = read_config_document(path, 'drive')
-    return drive_limits_from_dict(document, source=str(path), platform=platform)
+    return load_config_file(path, 'drive', drive_limits_from_dict, platform=platform)
 
 
 def load_default_drive_limits(platform=None):

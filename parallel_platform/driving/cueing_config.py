@@ -8,7 +8,7 @@ import numpy as np
 import yaml
 
 from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
-                                      read_config_document)
+                                      load_config_file)
 
 
 @dataclass(frozen=True)
@@ -243,9 +243,8 @@ def load_cueing_config(path=None, preset=None):
     parallel_platform.config.ConfigError
         If the file cannot be read or a field is invalid (named, with its range).
     """
-    path = Path(default_config_dir() / 'cueing.yaml' if path is None else path)
-    document = read_config_document(path, 'cueing')
-    return cueing_config_from_dict(document, preset, source=str(path))
+    path = default_config_dir() / 'cueing.yaml' if path is None else path
+    return load_config_file(path, 'cueing', cueing_config_from_dict, preset)
 
 
 def preset_names(path=None):

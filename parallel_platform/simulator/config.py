@@ -2,13 +2,12 @@
 
 import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from parallel_platform.config import (ConfigError, default_config_dir, FieldReader,
-                                      read_config_document)
+                                      load_config_file)
 
 
 @dataclass(frozen=True)
@@ -298,9 +297,7 @@ def load_simulator_config(path):
     parallel_platform.config.ConfigError
         If the file cannot be read or a field is invalid (the message names it).
     """
-    path = Path(path)
-    document = read_config_document(path, 'simulator')
-    return simulator_config_from_dict(document, source=str(path))
+    return load_config_file(path, 'simulator', simulator_config_from_dict)
 
 
 def load_default_simulator_config():

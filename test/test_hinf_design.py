@@ -54,15 +54,19 @@ def test_design_axis_figures(axis_design):
 def test_cost_by_state_space_agrees_with_the_sweep(axis_design):
     """J of eq. (8) without a frequency grid (test/hinf_reference.py), two ways."""
     synthesis = axis_design.synthesis
-    slicot, hamiltonian, poles = state_space_cost(
+    slicot, level_set, poles = state_space_cost(
         axis_design.identification.model, synthesis.controller,
         axis_design.complementary_weight.transfer_function(),
         axis_design.sensitivity_weight.transfer_function(),
         axis_design.controller.sensor_filter)
-    print(f'J: AB13DD {slicot:.6f}, Hamiltonian {hamiltonian:.6f}, sweep '
-          f'{synthesis.sweep_norm:.6f}, solver gamma {synthesis.gamma:.6f}')
+    print(f'J: AB13DD {slicot:.8f}, level set {level_set:.8f} '
+          f'({level_set / slicot - 1.0:+.1e}), sweep {synthesis.sweep_norm:.6f}, '
+          f'solver gamma {synthesis.gamma:.6f}')
     assert np.max(poles.real) < 0.0
-    assert hamiltonian == pytest.approx(slicot, rel=1e-5)
+    # Both routes are accurate to about 1e-10 (AB13DD's tolerance; the level
+    # set's answer is an evaluated singular value, polished): measured within
+    # 1e-12 on Intel's SkylakeX OpenBLAS kernel.
+    assert level_set == pytest.approx(slicot, rel=1e-7)
     assert slicot < 1.0
     assert synthesis.sweep_norm == pytest.approx(slicot, rel=1e-4)
     assert synthesis.gamma == pytest.approx(slicot, rel=0.02)

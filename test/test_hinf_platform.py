@@ -170,19 +170,19 @@ def test_cross_coupling_is_measured_and_reported(experiments):
 
 @pytest.mark.parametrize('axis', range(len(AXES)), ids=AXES)
 def test_cost_below_one_by_an_independent_sweep(designs, axis):
-    """J of eq. (8) by state space (AB13DD and a Hamiltonian bisection), no frequency grid."""
+    """J of eq. (8) by state space (AB13DD and a level-set iteration), no frequency grid."""
     stage = designs[axis]
     synthesis = stage.synthesis
-    slicot, hamiltonian, poles = state_space_cost(
+    slicot, level_set, poles = state_space_cost(
         stage.identification.model, synthesis.controller,
         stage.complementary_weight.transfer_function(),
         stage.sensitivity_weight.transfer_function(), stage.controller.sensor_filter)
-    print(f'{AXES[axis]}: gamma {synthesis.gamma:.4f}, J (AB13DD) {slicot:.4f}, '
-          f'J (Hamiltonian) {hamiltonian:.4f}, J (sweep) {synthesis.sweep_norm:.4f}')
+    print(f'{AXES[axis]}: gamma {synthesis.gamma:.4f}, J (AB13DD) {slicot:.6f}, '
+          f'J (level set) {level_set:.6f} ({level_set / slicot - 1.0:+.1e}), '
+          f'J (sweep) {synthesis.sweep_norm:.4f}')
     assert np.max(poles.real) < 0.0
-    # The bisection's imaginary-axis test limits it to a few 1e-5 on these
-    # stiff loops (measured: at most 2.6e-5, heave).
-    assert hamiltonian == pytest.approx(slicot, rel=1e-4)
+    # Measured within 2e-10 (roll, pitch) on Intel's SkylakeX OpenBLAS kernel.
+    assert level_set == pytest.approx(slicot, rel=1e-7)
     assert slicot < 1.0
     assert synthesis.sweep_norm == pytest.approx(slicot, rel=1e-3)
 

@@ -55,8 +55,9 @@ def parser():
                         help='what driving_simulator_node plays: a built-in profile (hold, '
                         'seed_steps, sine); scenario:<name or file> (config/scenarios/: '
                         'accelerate, brake, lane_change, slalom, kerb_strike), udp:<decoder> '
-                        '(game telemetry: f1, outsim, beamng) or vehicle_imu:<topic> '
-                        '(sensor_msgs/Imu), these three through the washout; none: start no '
+                        '(game telemetry: f1, xplane, xplane11, outsim, beamng) or '
+                        'vehicle_imu:<topic> (sensor_msgs/Imu), these three through the '
+                        'washout; none: start no '
                         'reference publisher (another node drives)')
     result.add_argument('--driving-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='another parameter of driving_simulator_node, e.g. '

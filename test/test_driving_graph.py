@@ -205,7 +205,7 @@ def test_replayed_udp_stream_sway_cue_through_the_graph(slalom_replay):
 @pytest.mark.parametrize('arguments, named', [
     (['-p', 'source:=udp', '-p', 'telemetry_address:=192.168.1.10'], 'telemetry_address'),
     (['-p', 'source:=scenario', '-p', 'scenario:=no_such_file.yaml'], 'scenario'),
-    (['-p', 'source:=udp', '-p', 'telemetry:=xplane'], 'telemetry'),
+    (['-p', 'source:=udp', '-p', 'telemetry:=nascar'], 'telemetry'),
 ])
 def test_bad_source_parameters_stop_the_node_with_one_line(arguments, named):
     process = subprocess.run(

@@ -238,7 +238,7 @@ def test_vehicle_imu_source_fades_in_and_out(platform):
     (SourceSettings(source='udp', telemetry_address='192.168.1.10'), 'telemetry_address'),
     (SourceSettings(source='udp', telemetry_address='0.0.0.0'), 'telemetry_address'),
     (SourceSettings(source='udp', telemetry_address='localhost'), 'telemetry_address'),
-    (SourceSettings(source='udp', telemetry='xplane'), 'telemetry'),
+    (SourceSettings(source='udp', telemetry='nascar'), 'telemetry'),
     (SourceSettings(source='udp', telemetry_replay_file='/nonexistent.pcap'),
      'telemetry_replay_file'),
     (SourceSettings(source='scenario', scenario='no_such_scenario'), 'scenario'),

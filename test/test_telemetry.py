@@ -14,7 +14,7 @@ from parallel_platform.driving.telemetry import (BeamNGMotionSimDecoder, F1Motio
                                                  TelemetryReceiver)
 
 
-def f1_motion_packet(player=3, g_forces=(0.5, -1.0, 1.0), angles=(0.0, 0.0, 0.0),
+def f1_motion_packet(player=3, g_forces=(0.5, -1.0, 0.0), angles=(0.0, 0.0, 0.0),
                      session_time=10.0, packet_format=2024, packet_id=0):
     """F1 23/24 motion packet byte for byte: 29-byte header, 22 cars of 60 bytes, LE."""
     packet = bytearray(1349)
@@ -72,10 +72,12 @@ def beamng_packet(acceleration=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), magic=b'B
 
 
 def test_f1_motion_packet_layout_and_conversion():
+    # lateral positive to the left, gravity added along the car's up (level here: +1 g)
     decoder = F1MotionDecoder()
-    motion = decoder.decode(f1_motion_packet(player=3, g_forces=(0.5, -1.0, 1.0)))
-    np.testing.assert_allclose(motion.specific_force, G * np.array([-1.0, -0.5, 1.0]),
+    motion = decoder.decode(f1_motion_packet(player=3, g_forces=(0.5, -1.0, 0.0)))
+    np.testing.assert_allclose(motion.specific_force, G * np.array([-1.0, 0.5, 1.0]),
                                rtol=1e-6)
+    assert decoder.rates_from == 'angle differences'
     np.testing.assert_array_equal(motion.angular_velocity, np.zeros(3))
     # rates from successive angles over the session time (yaw, pitch, roll in the packet)
     motion = decoder.decode(f1_motion_packet(angles=(0.01, -0.004, 0.002), session_time=10.05))
@@ -89,7 +91,8 @@ def test_f1_motion_packet_layout_and_conversion():
     (f1_motion_packet(player=22), 'malformed'),
     (f1_motion_packet(g_forces=(math.nan, 0.0, 1.0)), 'malformed'),
     (f1_motion_packet(packet_id=6), 'foreign'),
-    (f1_motion_packet(packet_format=2022), 'foreign'),
+    (f1_motion_packet(packet_format=2017), 'foreign'),
+    (f1_motion_packet(player=255), 'no_player_car'),
 ])
 def test_f1_bad_packets(packet, kind):
     with pytest.raises(PacketError) as error:
@@ -169,7 +172,8 @@ def test_receiver_over_loopback_counts_drops_and_fades():
         now = 0.0
         _poll_until(receiver, 6, now)
         assert receiver.counters == {'received': 6, 'accepted': 2, 'truncated': 1,
-                                     'malformed': 1, 'foreign': 2, 'dropped': 4}
+                                     'malformed': 1, 'foreign': 2, 'no_player_car': 0,
+                                     'incomplete': 0, 'dropped': 4}
         # fade in from neutral, at most 1 / fade_time of the difference per second
         outputs = []
         for _ in range(60):

@@ -220,7 +220,8 @@ def _stream_values(counters, live, weight):
     return {'packets_accepted': counters['accepted'], 'packets_dropped': counters['dropped'],
             'packets_received': counters['received'], 'truncated': counters['truncated'],
             'malformed': counters['malformed'], 'foreign': counters['foreign'],
-            'live': live, 'weight': weight}
+            'no_player_car': counters.get('no_player_car', 0),
+            'incomplete': counters.get('incomplete', 0), 'live': live, 'weight': weight}
 
 
 class TelemetryMotion:
@@ -242,12 +243,12 @@ class TelemetryMotion:
     def status(self, time):
         """Counters, whether the stream is live, the fade weight."""
         receiver = self.receiver
-        live = self.time is not None and receiver.live(self.time)
+        live, state, decoder_values = (receiver.status(self.time) if self.time is not None
+                                       else (False, 'not live', {}))
         name = receiver.decoder.name
-        message = (f'{name} telemetry on {receiver.address}:{receiver.port} '
-                   f'{"live" if live else "not live"}')
+        message = f'{name} telemetry on {receiver.address}:{receiver.port} {state}'
         return live, message, {'telemetry': name, 'address': receiver.address,
-                               'port': receiver.port,
+                               'port': receiver.port, **decoder_values,
                                **_stream_values(receiver.counters, live, receiver.weight)}
 
     def close(self):

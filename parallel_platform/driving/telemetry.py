@@ -7,125 +7,14 @@ import struct
 
 import numpy as np
 
+from parallel_platform.driving.f1 import F1MotionDecoder
 from parallel_platform.driving.motion import neutral_motion, STANDARD_GRAVITY, VehicleMotion
+from parallel_platform.driving.packets import (apply_signs, finite, PACKET_ERROR_KINDS,
+                                               PacketError)
+from parallel_platform.driving.xplane import XPlane11DataDecoder, XPlaneDataDecoder
 
 #: Largest datagram read [bytes]; every supported packet is far smaller.
 MAX_DATAGRAM = 2048
-
-
-class PacketError(ValueError):
-    """A datagram is not a usable motion packet; ``kind`` says why.
-
-    ``kind`` is ``'truncated'`` (shorter than the published layout),
-    ``'malformed'`` (right source, impossible content: wrong size,
-    non-finite values, index out of range) or ``'foreign'`` (another
-    protocol, version or packet type).
-    """
-
-    def __init__(self, kind, message):
-        super().__init__(message)
-        self.kind = kind
-
-
-def _finite(values, name):
-    values = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(values)):
-        raise PacketError('malformed', f'{name}: non-finite value')
-    return values
-
-
-def _apply_signs(motion, signs):
-    signs = np.asarray(signs, dtype=float)
-    return VehicleMotion(motion.specific_force * signs[:3], motion.angular_velocity * signs[3:])
-
-
-class F1MotionDecoder:
-    """Codemasters/EA F1 23, F1 24 and F1 25 motion packet (packet id 0, UDP port 20777).
-
-    Source: the EA/Codemasters "F1 23 UDP Specification" (and F1 24/25,
-    unchanged for this packet), as transcribed in e.g.
-    github.com/rayani1203/F1PitWall ``core/packetStructs.hpp``: all fields
-    little-endian and packed.
-
-    ``PacketHeader`` (29 bytes)::
-
-        0  uint16 m_packetFormat (2023, 2024, 2025)   2  uint8 m_gameYear
-        3  uint8  m_gameMajorVersion                  4  uint8 m_gameMinorVersion
-        5  uint8  m_packetVersion                     6  uint8 m_packetId (0: motion)
-        7  uint64 m_sessionUID                        15 float m_sessionTime [s]
-        19 uint32 m_frameIdentifier                   23 uint32 m_overallFrameIdentifier
-        27 uint8  m_playerCarIndex                    28 uint8 m_secondaryPlayerCarIndex
-
-    then ``CarMotionData m_carMotionData[22]`` of 60 bytes each (1349 bytes
-    in all)::
-
-        0  float worldPosition[3] [m]     12 float worldVelocity[3] [m/s]
-        24 int16 worldForwardDir[3]       30 int16 worldRightDir[3]  (/32767)
-        36 float gForceLateral            40 float gForceLongitudinal
-        44 float gForceVertical  [g]      48 float yaw, pitch, roll [rad]
-
-    Conversion (the specification gives no sign conventions; these are
-    assumptions to confirm on a live game, and ``signs`` flips any axis):
-    specific force ``g0 * [longitudinal, -lateral, vertical]`` (lateral
-    positive to the right, vertical the full 1 g at rest; with
-    ``vertical_includes_gravity=False`` 1 g is added). This packet carries
-    no angular velocity since F1 23 (it moved to the player-only Motion Ex
-    packet), so the roll, pitch and yaw rates are the differences of
-    successive angles over ``m_sessionTime`` (small-angle: Euler rates as
-    body rates), zero after a gap of more than 0.5 s or a time reversal.
-    """
-
-    name = 'f1'
-    default_port = 20777
-    packet_formats = (2023, 2024, 2025)
-    header = struct.Struct('<HBBBBBQfIIBB')
-    car = struct.Struct('<6f6h6f')
-    cars = 22
-    size = 29 + 22 * 60
-
-    def __init__(self, signs=(1, 1, 1, 1, 1, 1), vertical_includes_gravity=True,
-                 gravity=STANDARD_GRAVITY):
-        self.signs = np.asarray(signs, dtype=float)
-        self.vertical_includes_gravity = vertical_includes_gravity
-        self.gravity = gravity
-        self._previous = None
-
-    def reset(self):
-        """Forget the previous angles (the next rate is zero)."""
-        self._previous = None
-
-    def decode(self, data):
-        """Decode one datagram into a :class:`VehicleMotion` (player car), or raise PacketError."""
-        if len(data) < self.header.size:
-            raise PacketError('truncated', f'F1: {len(data)} bytes, header needs 29')
-        (packet_format, _, _, _, _, packet_id, _, session_time, _, _, player,
-         _) = self.header.unpack_from(data, 0)
-        if packet_format not in self.packet_formats:
-            raise PacketError('foreign', f'F1: packet format {packet_format} not supported')
-        if packet_id != 0:
-            raise PacketError('foreign', f'F1: packet id {packet_id} is not motion')
-        if len(data) < self.size:
-            raise PacketError('truncated', f'F1 motion: {len(data)} bytes, expected {self.size}')
-        if len(data) > self.size:
-            raise PacketError('malformed', f'F1 motion: {len(data)} bytes, expected {self.size}')
-        if player >= self.cars:
-            raise PacketError('malformed', f'F1: player car index {player} out of range')
-        fields = self.car.unpack_from(data, self.header.size + player * self.car.size)
-        lateral, longitudinal, vertical = _finite(fields[12:15], 'F1 g-force')
-        yaw, pitch, roll = _finite(fields[15:18], 'F1 angles')
-        session_time = float(_finite(session_time, 'F1 session time'))
-        if not self.vertical_includes_gravity:
-            vertical += 1.0
-        specific_force = self.gravity * np.array([longitudinal, -lateral, vertical])
-        angles = np.array([roll, pitch, yaw])
-        rates = np.zeros(3)
-        if self._previous is not None:
-            previous_time, previous_angles = self._previous
-            elapsed = session_time - previous_time
-            if 0.0 < elapsed <= 0.5:
-                rates = np.angle(np.exp(1j * (angles - previous_angles))) / elapsed
-        self._previous = (session_time, angles)
-        return _apply_signs(VehicleMotion(specific_force, rates), self.signs)
 
 
 class OutSimDecoder:
@@ -177,14 +66,14 @@ class OutSimDecoder:
         if len(data) not in (self.size, self.size_with_id):
             raise PacketError('malformed', f'OutSim: {len(data)} bytes, expected 64 or 68')
         fields = self.layout.unpack_from(data, 0)
-        floats = _finite(fields[1:13], 'OutSim')
+        floats = finite(fields[1:13], 'OutSim')
         angular_velocity, (heading, pitch, roll) = floats[0:3], floats[3:6]
         acceleration = floats[6:9]
         rotation = _rotation_z(heading) @ _rotation_x(pitch) @ _rotation_y(roll)
         to_vehicle = self._car_to_vehicle @ rotation.T
         specific_force = to_vehicle @ (acceleration + np.array([0.0, 0.0, self.gravity]))
-        return _apply_signs(VehicleMotion(specific_force, to_vehicle @ angular_velocity),
-                            self.signs)
+        return apply_signs(VehicleMotion(specific_force, to_vehicle @ angular_velocity),
+                           self.signs)
 
 
 class BeamNGMotionSimDecoder:
@@ -232,18 +121,23 @@ class BeamNGMotionSimDecoder:
             raise PacketError('truncated', f'BeamNG: {len(data)} bytes, expected {self.size}')
         if len(data) > self.size:
             raise PacketError('malformed', f'BeamNG: {len(data)} bytes, expected {self.size}')
-        floats = _finite(self.layout.unpack_from(data, 0)[1:], 'BeamNG')
+        floats = finite(self.layout.unpack_from(data, 0)[1:], 'BeamNG')
         acc_x, acc_y, acc_z = floats[6:9]
         specific_force = np.array([acc_y, -acc_x, acc_z + self.gravity])
-        return _apply_signs(VehicleMotion(specific_force, floats[15:18].copy()), self.signs)
+        return apply_signs(VehicleMotion(specific_force, floats[15:18].copy()), self.signs)
 
 
+#: Decoders by protocol name (``udp:<name>`` of the bringup, parameter ``telemetry``).
 DECODERS = {decoder.name: decoder
-            for decoder in (F1MotionDecoder, OutSimDecoder, BeamNGMotionSimDecoder)}
+            for decoder in (F1MotionDecoder, XPlaneDataDecoder, XPlane11DataDecoder,
+                            OutSimDecoder, BeamNGMotionSimDecoder)}
+#: Re-exported for the decoders' users.
+__all__ = ['DECODERS', 'make_decoder', 'PacketError', 'TelemetryReceiver'] + [
+    decoder.__name__ for decoder in DECODERS.values()]
 
 
 def make_decoder(name, **options):
-    """A decoder by name: ``f1``, ``outsim`` or ``beamng``."""
+    """A decoder by name, one of :data:`DECODERS`."""
     if name not in DECODERS:
         raise ValueError(f'unknown telemetry protocol {name!r} (have {", ".join(DECODERS)})')
     return DECODERS[name](**options)
@@ -291,8 +185,12 @@ class TelemetryReceiver:
     while the stream is live and towards 0 once it is stale, by at most
     ``elapsed / fade_time`` per poll, so it is continuous whether the stream
     starts, stops or resumes. Counters: ``received`` (datagrams),
-    ``accepted``, ``truncated``, ``malformed``, ``foreign``; :attr:`dropped`
-    is the sum of the last three.
+    ``accepted`` (valid, whether or not they carried a cue of their own),
+    one per :data:`PACKET_ERROR_KINDS` (``truncated``, ``malformed``,
+    ``foreign``, ``no_player_car``, ``incomplete``); :attr:`dropped` is the
+    sum of those. A stream of valid packets that cannot be cued (spectating,
+    rows not enabled) is not live, so it fades to neutral, and
+    :meth:`status` says why.
     """
 
     def __init__(self, decoder, address='127.0.0.1', port=None, fade_time=0.5,
@@ -321,7 +219,9 @@ class TelemetryReceiver:
             self._socket.close()
             raise
         self.address, self.port = self._socket.getsockname()[:2]
-        self.received = self.accepted = self.truncated = self.malformed = self.foreign = 0
+        self.received = self.accepted = 0
+        self._errors = dict.fromkeys(PACKET_ERROR_KINDS, 0)
+        self._last_unusable = None      # (time, message) of the last no-player/incomplete one
         self._latest = self.neutral
         self._last_valid_time = None
         self._last_poll_time = None
@@ -329,15 +229,28 @@ class TelemetryReceiver:
 
     @property
     def dropped(self):
-        """Datagrams dropped: truncated, malformed and foreign together."""
-        return self.truncated + self.malformed + self.foreign
+        """Datagrams dropped, of every kind of :data:`PACKET_ERROR_KINDS` together."""
+        return sum(self._errors.values())
 
     @property
     def counters(self):
         """All counters as a dict."""
-        return {'received': self.received, 'accepted': self.accepted,
-                'truncated': self.truncated, 'malformed': self.malformed,
-                'foreign': self.foreign, 'dropped': self.dropped}
+        return {'received': self.received, 'accepted': self.accepted, **self._errors,
+                'dropped': self.dropped}
+
+    def status(self, now):
+        """``(live, message, values)`` at ``now``: why a stream is not live, and the decoder's
+        own diagnostics (e.g. where the F1 rates come from)."""
+        live = self.live(now)
+        if live:
+            message = 'live'
+        elif self._last_unusable is not None and now - self._last_unusable[0] <= \
+                self.stale_after:
+            message = 'not live: ' + self._last_unusable[1]
+        else:
+            message = 'not live'
+        diagnostics = getattr(self.decoder, 'diagnostics', None)
+        return live, message, dict(diagnostics() if diagnostics else {})
 
     def live(self, now):
         """Whether a valid packet arrived within ``stale_after`` of ``now``."""
@@ -354,14 +267,17 @@ class TelemetryReceiver:
             try:
                 motion = self.decoder.decode(data)
             except PacketError as error:
-                setattr(self, error.kind, getattr(self, error.kind) + 1)
+                self._errors[error.kind] += 1
+                if error.kind in ('no_player_car', 'incomplete'):
+                    self._last_unusable = (now, str(error))
                 continue
             except struct.error:
-                self.malformed += 1
+                self._errors['malformed'] += 1
                 continue
             self.accepted += 1
-            self._latest = motion
-            self._last_valid_time = now
+            if motion is not None:      # None: valid, but no cue of its own (F1 Motion Ex)
+                self._latest = motion
+                self._last_valid_time = now
 
     def poll(self, now):
         """Read what has arrived and return the motion to cue at ``now``.

@@ -55,7 +55,7 @@ def parser():
                         help='what driving_simulator_node plays: a built-in profile (hold, '
                         'seed_steps, sine); scenario:<name or file> (config/scenarios/: '
                         'accelerate, brake, lane_change, slalom, kerb_strike), udp:<decoder> '
-                        '(game telemetry: f1, xplane, xplane11, outsim, beamng) or '
+                        '(game telemetry: f1, xplane, xplane11, forza, outsim, beamng) or '
                         'vehicle_imu:<topic> (sensor_msgs/Imu), these three through the '
                         'washout; none: start no '
                         'reference publisher (another node drives)')

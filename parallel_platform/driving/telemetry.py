@@ -8,6 +8,7 @@ import struct
 import numpy as np
 
 from parallel_platform.driving.f1 import F1MotionDecoder
+from parallel_platform.driving.forza import ForzaDataOutDecoder
 from parallel_platform.driving.motion import neutral_motion, STANDARD_GRAVITY, VehicleMotion
 from parallel_platform.driving.packets import (apply_signs, finite, PACKET_ERROR_KINDS,
                                                PacketError)
@@ -130,7 +131,7 @@ class BeamNGMotionSimDecoder:
 #: Decoders by protocol name (``udp:<name>`` of the bringup, parameter ``telemetry``).
 DECODERS = {decoder.name: decoder
             for decoder in (F1MotionDecoder, XPlaneDataDecoder, XPlane11DataDecoder,
-                            OutSimDecoder, BeamNGMotionSimDecoder)}
+                            ForzaDataOutDecoder, OutSimDecoder, BeamNGMotionSimDecoder)}
 #: Re-exported for the decoders' users.
 __all__ = ['DECODERS', 'make_decoder', 'PacketError', 'TelemetryReceiver'] + [
     decoder.__name__ for decoder in DECODERS.values()]

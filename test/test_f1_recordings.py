@@ -222,6 +222,7 @@ def test_recorded_angles_are_right_handed_about_the_vehicle_axes():
     kerb of F1 2020 at 0.11 rad roll)."""
     for entry, index, car in _all_cars():
         forward, right = _unit(car, 'Forward'), _unit(car, 'Right')
+        assert np.cross(forward, right)[1] < -0.99       # forward x right is down: right-handed
         assert car['m_yaw'] == pytest.approx(math.atan2(forward[0], forward[2]), abs=1e-2)
         assert car['m_roll'] == pytest.approx(-math.asin(right[1]), abs=1e-2)
         if entry['parsed']['m_header']['m_packetFormat'] >= 2022:
@@ -321,3 +322,40 @@ def _poll(receiver, count, now, deadline_seconds=5.0):
         motion = receiver.poll(now)
     assert receiver.received >= count
     return motion
+
+
+def test_replayed_f1_stream_diagnostics_name_the_rates_and_the_spectator(tmp_path, platform):
+    """Through the driving simulator's replay source: recorded F1 23 motion and Motion Ex at
+    20 Hz (one session, the Motion Ex moved into it) are live with the Motion Ex rates; then
+    the recorded spectator packets of F1 25: not live, 'no player car', faded to neutral."""
+    from parallel_platform.driving.pcap import write_pcap
+    from parallel_platform.driving.sources import make_source, SourceSettings
+
+    motion = bytearray(_packet(_entry('f1_2023_motion.bin')))
+    ex = _packet(_entry('f1_2023_motionEx.bin'))
+    start = struct.unpack_from('<f', motion, 15)[0]
+    capture = []
+    for index in range(20):
+        time = start + 0.05 * index
+        struct.pack_into('<f', motion, 15, time)
+        capture += [(0.05 * index, bytes(motion)),
+                    (0.05 * index + 0.001, _same_session(ex, motion, time))]
+    spectating = _packet(_entry('f1_2025_motion.bin'))
+    capture += [(1.0 + 0.05 * index, spectating) for index in range(30)]
+    path = tmp_path / 'f1.pcap'
+    write_pcap(path, capture, port=20777)
+    source = make_source(SourceSettings(source='udp', telemetry='f1',
+                                        telemetry_replay_file=str(path)), platform, 1000.0)
+    for index in range(1000):
+        source.reference(index * 1e-3)
+    live, message, values = source.status(0.999)
+    assert live and values['rates_from'] == 'motion ex' and values['packets_accepted'] == 40
+    for index in range(1000, 2500):
+        source.reference(index * 1e-3)
+    live, message, values = source.status(2.499)
+    source.close()
+    assert not live and 'no player car' in message, message
+    assert values['no_player_car'] == 30 and values['malformed'] == 0
+    assert values['weight'] == 0.0
+    np.testing.assert_array_equal(source.last_motion.specific_force,
+                                  source.washout.gravity * np.array([0.0, 0.0, 1.0]))

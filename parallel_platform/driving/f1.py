@@ -160,7 +160,7 @@ class F1MotionDecoder:
     left, y up, z forward (``localVelocityX = -worldVelocity . rightDir``,
     F1 2018, 2019, 2022); the g-forces are the kinematic acceleration without
     gravity: ``gForceVertical`` reads 0 at speed on level track (the median
-    of the moving cars of F1 2019-25) and every g-force reads 0.000 at rest
+    of the moving cars of F1 2018-25) and every g-force reads 0.000 at rest
     on the grid (F1 2020, 2021, 2024), so gravity must be added; positive
     ``gForceLateral`` is towards the LEFT: the player's yaw rate times speed
     (F1 2018: +1.20 g against +1.10, 2019: +2.04 against +2.18, 2022: +0.20

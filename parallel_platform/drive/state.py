@@ -11,7 +11,8 @@ COUNTER_NAMES = (
     'watchdog_trips', 'joint_state_timeouts', 'soft_limit_hits', 'hard_limit_hits',
     'velocity_limit_hits', 'tracking_faults', 'stop_timeouts', 'kinematics_failures',
     'stop_requests', 'emergency_stops', 'enables', 'enables_refused', 'disables', 'resets',
-    'torque_limit_clips', 'torque_rate_clips', 'controlled_stops', 'brake_stops')
+    'torque_limit_clips', 'torque_rate_clips', 'controlled_stops', 'brake_stops',
+    'hardware_faults')
 
 
 class DriveState(enum.Enum):

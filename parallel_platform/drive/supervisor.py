@@ -350,6 +350,26 @@ class MotorDrive(StoppingDrive):
             self._reason = f'emergency stop ({reason}) while {self._state.value}: braked'
         return True, self._reason
 
+    def hardware_fault(self, now, fault, reason):
+        """The hardware's own fault reaction happened (e.g. its command watchdog braked).
+
+        The drives have already braked, so no stop is servoed: the drive latches
+        ``hardware_<fault>`` and brakes where the platform is (FAULT), from any state;
+        only :meth:`reset` leaves it, as for its own faults.
+
+        Returns
+        -------
+        ok : bool
+        message : str
+        """
+        now = _finite_time(now)
+        if now is None:
+            now = self._joint_time if self._joint_time is not None else 0.0
+        self.counters['hardware_faults'] += 1
+        if self._fault is None or self._state is not DriveState.FAULT:
+            self._brake_now(now, f'hardware_{fault}', f'hardware fault: {reason}')
+        return True, self._reason
+
     def request_stop(self, now, reason):
         """A controller's request for a controlled stop (e.g. forward kinematics lost).
 

@@ -28,6 +28,7 @@ CONSOLE_SCRIPTS = [
     'acceleration_feedback_node = platform_nodes.acceleration_feedback_node:main',
     'driving_simulator_node = platform_nodes.driving_simulator_node:main',
     'rerun_logger_node = platform_nodes.rerun_logger_node:main',
+    'loop_host = platform_nodes.loop_host:main',
     'platform_bringup = platform_graph.bringup:main',
 ]
 

@@ -23,8 +23,16 @@ NODES = (
     ('driving_simulator', 'platform_nodes.driving_simulator_node'),
     ('rerun_logger', 'platform_nodes.rerun_logger_node'),
 )
+#: The loop-host arrangement: the loop's three nodes and the hardware in one process.
+LOOP_HOST_NODES = (
+    ('loop_host', 'platform_nodes.loop_host'),
+    ('driving_simulator', 'platform_nodes.driving_simulator_node'),
+    ('rerun_logger', 'platform_nodes.rerun_logger_node'),
+)
 #: The nodes of the control loop (real-time scheduling with --rt-priority).
 LOOP_NODES = ('platform_simulator', 'motor_driver', 'dynamics_control', 'acceleration_feedback')
+#: The loop host's nodes: each takes its overrides with its name as prefix.
+LOOP_HOST_MEMBERS = ('loop_host', 'dynamics_control', 'acceleration_feedback', 'motor_driver')
 #: Default DDS domain of a bringup (its own, away from the default 0).
 DEFAULT_DOMAIN_ID = 42
 #: Profile time at which the reference starts moving in lockstep: the accelerometer tare
@@ -48,6 +56,14 @@ def parser():
         prog='platform_bringup', description='Start the motion-platform graph (simulated '
         'platform, motor driver, dynamic control, acceleration feedback, reference '
         'publisher, Rerun logger) as separate processes on loopback DDS and summarise the run.')
+    result.add_argument('--arrangement', choices=('loop_host', 'nodes'), default='loop_host',
+                        help='loop_host (default): the control loop\'s nodes and the hardware '
+                        'in one process, their 1 kHz loop in a real-time process with '
+                        'in-memory hand-offs; nodes: one process per node over DDS (what a '
+                        'multi-host set-up uses; does not hold 1 kHz on two cores)')
+    result.add_argument('--loop-process', choices=('process', 'thread'), default='process',
+                        help='loop_host: the real-time loop in its own process (default) or '
+                        'in a thread beside the executor')
     result.add_argument('--mode', choices=('realtime', 'lockstep'), default='realtime',
                         help='realtime: wall clock, nobody waits (default); lockstep: the '
                         'simulator owns /clock and waits for each period\'s torque')
@@ -84,10 +100,11 @@ def parser():
                         'acceleration (per IMU stamp) here')
     result.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})')
-    result.add_argument('--rt-priority', type=int, default=0,
-                        help='run the control loop\'s nodes (simulator, driver, controller, '
-                        'feedback) under SCHED_FIFO at this priority (1-99; 0: off, default); '
-                        'needs the privilege, and is what a real platform computer does')
+    result.add_argument('--rt-priority', type=int, default=None,
+                        help='SCHED_FIFO priority (1-99; 0: off) of the real-time loop '
+                        '(loop_host, real time; default 80, where the machine allows it) or '
+                        'of the control loop\'s nodes (nodes; default off); needs the '
+                        'privilege, and is what a real platform computer does')
     result.add_argument('--log-dir', default='', help='write each node\'s output here')
     result.add_argument('--timeout', type=float, default=600.0,
                         help='wall-clock bound on the whole run [s]')
@@ -106,8 +123,36 @@ def graph_environment(domain_id):
     return environment
 
 
+def loop_host_arguments(arguments):
+    """``--ros-args`` of the loop host: the parameter file, then each member's overrides."""
+    lockstep = arguments.mode == 'lockstep'
+    overrides = {'rate_hz': arguments.rate_hz}
+    if lockstep:
+        overrides['use_sim_time'] = True
+    overrides.update({
+        'loop_host:mode': arguments.mode, 'loop_host:arrangement': arguments.loop_process,
+        # Lockstep (tests): every stream at every period, as the one-process-per-node graph.
+        **({'loop_host:publish_rate_hz': arguments.rate_hz} if lockstep else {}),
+        'loop_host:rt_priority': (80 if arguments.rt_priority is None
+                                  else arguments.rt_priority) if not lockstep else 0,
+        'motor_driver:enable_on_start': lockstep,
+        'dynamics_control:executor': arguments.executor,
+        'dynamics_control:acceleration_source': ('reference' if arguments.feedback == 'none'
+                                                 else 'feedback'),
+        'acceleration_feedback:enabled': arguments.feedback != 'off'})
+    if arguments.design_file:
+        overrides['acceleration_feedback:design_file'] = arguments.design_file
+    result = ['--ros-args', '--params-file', str(default_config_dir() / 'nodes.yaml')]
+    for key, value in overrides.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        result += ['-p', f'{key}:={text}']
+    return result
+
+
 def node_arguments(name, arguments):
     """``--ros-args`` of one node: the parameter file, then the run's overrides."""
+    if name == 'loop_host':
+        return loop_host_arguments(arguments)
     lockstep = arguments.mode == 'lockstep'
     overrides = {'rate_hz': arguments.rate_hz}
     if lockstep and name != 'platform_simulator':
@@ -170,11 +215,12 @@ def _source_overrides(profile):
 class Graph:
     """The child processes; stopped in reverse order, each within a bounded time."""
 
-    def __init__(self, environment, log_dir=None, rt_priority=0):
+    def __init__(self, environment, log_dir=None, rt_priority=None):
         self.environment = environment
         self.rt_priority = rt_priority
         self.log_dir = Path(log_dir) if log_dir else None
         self.processes = {}
+        self.adopted = {}
         self.logs = {}
 
     def start(self, name, module, arguments):
@@ -197,12 +243,25 @@ class Graph:
             stdout=output, stderr=subprocess.STDOUT if self.log_dir else None,
             start_new_session=True)
 
+    def adopt_descendants(self, name):
+        """Measure the processes started by ``name`` too (the loop host's loop process)."""
+        from platform_graph.summary import descendant_pids
+        for index, pid in enumerate(descendant_pids(self.processes[name].pid)):
+            self.adopted[f'{name}.{_command_name(pid) or index}'] = _Adopted(pid)
+
+    def measured(self):
+        """``{name: process}`` of every process whose CPU and memory the summary reports."""
+        return {**self.processes, **self.adopted}
+
     def failed(self):
         """Names of the processes that have exited."""
         return [name for name, process in self.processes.items() if process.poll() is not None]
 
-    def stop(self, timeout=10.0):
+    def stop(self, timeout=30.0):
         """SIGINT each process, newest first; SIGKILL what is still running after ``timeout``.
+
+        The loop host first stops the platform under control (lowering it to the park pose
+        in real time), which takes seconds: hence the long bound.
 
         Returns
         -------
@@ -224,6 +283,31 @@ class Graph:
             if output is not subprocess.DEVNULL:
                 output.close()
         return codes
+
+
+class _Adopted:
+    """A process the graph did not start but measures (``pid``, ``poll()`` like Popen)."""
+
+    def __init__(self, pid):
+        self.pid = pid
+
+    def poll(self):
+        return None if os.path.exists(f'/proc/{self.pid}') else 0
+
+
+def _command_name(pid):
+    """The module a Python child runs (``-m module``), or its command name."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as stream:
+            words = stream.read().split(b'\0')
+    except OSError:
+        return ''
+    if b'-m' in words:
+        module = words[words.index(b'-m') + 1].decode()
+        return 'loop' if module == 'platform_loop.process' else module.rsplit('.', 1)[-1]
+    if b'-c' in words and b'resource_tracker' in b' '.join(words):
+        return 'resource_tracker'
+    return words[0].decode().rsplit('/', 1)[-1] if words and words[0] else ''
 
 
 def _die_with_parent():
@@ -275,7 +359,8 @@ def run(arguments):
         if heave_stages:
             bandwidth = float(heave_stages[-1].raw['desired_bandwidth'])
     period = 1.0 / arguments.rate_hz
-    nodes = [(name, module) for name, module in NODES
+    loop_host = arguments.arrangement == 'loop_host'
+    nodes = [(name, module) for name, module in (LOOP_HOST_NODES if loop_host else NODES)
              if not (name == 'driving_simulator' and arguments.profile == 'none')
              and not (name == 'rerun_logger' and not (arguments.rrd or arguments.spawn))
              and not (name == 'acceleration_feedback' and not with_feedback)]
@@ -300,7 +385,7 @@ def run(arguments):
     codes = {}
     try:
         deferred = None
-        if lockstep:
+        if lockstep and not loop_host:
             # The simulator starts last and ticks once every other node listens to /clock.
             nodes = nodes[1:] + nodes[:1]
         for name, module in nodes:
@@ -323,8 +408,10 @@ def run(arguments):
                 if with_feedback:
                     _wait(lambda: bool(monitor.snapshot()[0]), 60.0, graph,
                           'the first reference')
+        if loop_host:
+            graph.adopt_descendants('loop_host')
         rss_start = {}
-        for name, process in graph.processes.items():
+        for name, process in graph.measured().items():
             cpu_start[name] = summary.cpu_seconds(process.pid)
             rss_start[name] = summary.resident_mb(process.pid)
         wall_start = time.monotonic()
@@ -347,18 +434,20 @@ def run(arguments):
                   graph, f'the end of the feedback-{phase} phase')
         wall = time.monotonic() - wall_start
         cpu = {name: (summary.cpu_seconds(process.pid) - cpu_start[name]) / wall
-               for name, process in graph.processes.items() if process.poll() is None}
+               for name, process in graph.measured().items() if process.poll() is None}
         rss = {name: {'start': rss_start[name], 'end': summary.resident_mb(process.pid)}
-               for name, process in graph.processes.items()
+               for name, process in graph.measured().items()
                if process.poll() is None and name in rss_start}
         time.sleep(0.3)       # the last samples in flight
         reference, measured = monitor.snapshot()
         errors = summary.rms_errors(reference, measured, period, bandwidth, windows)
         if arguments.record_npz:
             summary.save_record(arguments.record_npz, reference, measured, windows)
-        simulator = monitor.diagnostic('platform_simulator: loop')
+        simulator = monitor.diagnostic('loop_host: loop' if loop_host
+                                       else 'platform_simulator: loop')
         controller = monitor.diagnostic('dynamics_control: loop')
         result = {
+            'arrangement': arguments.arrangement,
             'mode': arguments.mode, 'rate_hz': arguments.rate_hz,
             'duration_s': arguments.duration, 'profile': arguments.profile,
             'wall_time_s': wall,
@@ -379,7 +468,7 @@ def run(arguments):
                 'sample_to_applied': _percentiles(simulator, 'latency_ms')},
             'rms_error_feedback': errors.get('on', float('nan')),
             'rms_error_off': errors.get('off', float('nan')),
-            'cpu_cores': cpu,
+            'cpu_cores': cpu, 'cpu_cores_total': sum(cpu.values()),
             'resident_mb': rss,
             # driving_simulator's source: kind, packets accepted and dropped, live, washout.
             'source': dict((monitor.diagnostic('driving_simulator: source') or (0, '', {}))[2]),
@@ -446,7 +535,8 @@ def _percentiles(diagnostic, prefix):
 
 def format_summary(result):
     """The summary as a few lines of text."""
-    lines = [f"mode {result['mode']}, {result['rate_hz']:g} Hz, profile {result['profile']}, "
+    lines = [f"{result['arrangement']}, mode {result['mode']}, {result['rate_hz']:g} Hz, "
+             f"profile {result['profile']}, "
              f"{result['duration_s']:g} s per phase ({result['wall_time_s']:.1f} s wall)",
              f"heave RMS error against G_D: feedback on {result['rms_error_feedback']:.3f}, "
              f"off {result['rms_error_off']:.3f} m/s^2"
@@ -460,8 +550,8 @@ def format_summary(result):
              'where the time goes (p50 / p99 ms from the sample stamp): ' + ', '.join(
                  f"{name.replace('_', ' ')} {value['p50']:.2f} / {value['p99']:.2f}"
                  for name, value in result['hops_ms'].items()),
-             'CPU cores: ' + ', '.join(f'{name} {value:.2f}'
-                                       for name, value in result['cpu_cores'].items())]
+             f"CPU cores {result['cpu_cores_total']:.2f}: " + ', '.join(
+                 f'{name} {value:.2f}' for name, value in result['cpu_cores'].items())]
     return '\n'.join(lines)
 
 

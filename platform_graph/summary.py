@@ -98,6 +98,26 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def descendant_pids(pid):
+    """Every process started by ``pid`` and by its children, oldest first (Linux ``/proc``)."""
+    children = {}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat', encoding='ascii') as stream:
+                parent = int(stream.read().rsplit(')', 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        children.setdefault(parent, []).append(int(entry))
+    found, pending = [], [pid]
+    while pending:
+        for child in sorted(children.get(pending.pop(0), [])):
+            found.append(child)
+            pending.append(child)
+    return found
+
+
 def resident_mb(pid):
     """Resident memory of a process now [MiB] (Linux ``/proc``), NaN when unreadable."""
     try:

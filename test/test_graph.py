@@ -61,9 +61,8 @@ def test_feedback_reduces_the_heave_error_at_least_five_times(seed_steps):
     assert summary['rms_error_feedback'] < 0.15, summary
     assert summary['rms_error_off'] > 1.0, summary
     assert summary['rms_error_off'] >= 5.0 * summary['rms_error_feedback'], summary
-    assert set(summary['cpu_cores']) >= {'platform_simulator', 'motor_driver',
-                                         'dynamics_control', 'acceleration_feedback',
-                                         'driving_simulator'}
+    assert summary['arrangement'] == 'loop_host'
+    assert set(summary['cpu_cores']) >= {'loop_host', 'loop_host.loop', 'driving_simulator'}
 
 
 def test_imu_through_ros_matches_the_offline_runner(seed_steps):

@@ -17,8 +17,10 @@ LAYERS = {
     'parallel_platform': {'parallel_platform'},
     'hinf_accel': {'hinf_accel', 'parallel_platform'},
     'platform_apps': {'platform_apps', 'hinf_accel', 'parallel_platform'},
-    'platform_nodes': {'platform_nodes', 'hinf_accel', 'parallel_platform'},
-    'platform_graph': {'platform_graph', 'platform_nodes', 'hinf_accel', 'parallel_platform'},
+    'platform_loop': {'platform_loop', 'hinf_accel', 'parallel_platform'},
+    'platform_nodes': {'platform_nodes', 'platform_loop', 'hinf_accel', 'parallel_platform'},
+    'platform_graph': {'platform_graph', 'platform_nodes', 'platform_loop', 'hinf_accel',
+                       'parallel_platform'},
 }
 #: Only these packages may import ROS 2 (the core is ROS-free).
 ROS_PACKAGES = {'platform_nodes', 'platform_graph'}

@@ -83,8 +83,8 @@ ROSDEP_KEYS = {
 
 def _third_party_imports():
     import ast
-    first_party = {'parallel_platform', 'hinf_accel', 'platform_apps', 'platform_nodes',
-                   'platform_graph'}
+    first_party = {'parallel_platform', 'hinf_accel', 'platform_apps', 'platform_loop',
+                   'platform_nodes', 'platform_graph'}
     found = set()
     for folder in sorted(first_party) + ['launch']:
         for path in (REPO / folder).rglob('*.py'):

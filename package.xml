@@ -29,6 +29,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-daqp-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-flake8</test_depend>

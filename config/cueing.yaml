@@ -86,3 +86,56 @@ cueing:
       workspace:
         crank_angle_margin_deg: 3.0
         max_condition: 20.0
+  # Model-predictive cueing (parallel_platform/driving/mpc_cueing.py): a cueing_preset
+  # beside the washout presets. Each solve plans the accelerations of surge+pitch tilt,
+  # sway+roll tilt, heave and yaw over horizon_s at rate_hz so that the driver's
+  # perceived specific force and rotation (otolith and canal models, Telban and Cardullo
+  # 2005) match the vehicle's, inside the box (checked by inverse kinematics at its 3^6
+  # corners at start-up), at most translation.max_velocity / max_acceleration, the tilt
+  # at most tilt.rate_limit_deg, and a braking constraint |q + (v_max/a_max) q'| <= box
+  # that keeps a stop inside the box always possible. Roll and pitch rotation parts come
+  # from the washout of fallback_preset, which also takes over, faded over fade_time_s,
+  # after misses_before_fade solves in a row missed deadline_ms or failed (each miss
+  # plays the shifted previous plan); recover_after good solves fade back.
+  # Ranges: rate_hz 10-1000, horizon_s 0.1-5, box.translation 0.001-0.15 m,
+  # box.rotation_deg 0.1-15, max_velocity 0.01-2 m/s, max_acceleration 0.1-20 m/s^2,
+  # tilt.rate_limit_deg 0.1-10, tilt/yaw max_acceleration_deg 1-500 / 1-2000 deg/s^2,
+  # yaw.max_velocity_deg 0.1-200 deg/s, weights 0-1e6, deadline_ms 0.1-1000,
+  # misses_before_fade and recover_after 1-1000, fade_time_s 0.01-60,
+  # tracking_frequency 0.1-50 rad/s.
+  mpc_presets:
+    road_car_mpc:
+      fallback_preset: road_car
+      rate_hz: 100.0
+      horizon_s: 1.5
+      box:
+        translation: [0.14, 0.14, 0.14]
+        rotation_deg: [14.0, 14.0, 14.0]
+      translation:
+        max_velocity: [0.8, 0.8, 0.8]
+        max_acceleration: [6.0, 6.0, 10.0]
+      tilt:
+        rate_limit_deg: 3.0
+        max_acceleration_deg: 60.0
+      yaw:
+        max_velocity_deg: 30.0
+        max_acceleration_deg: 300.0
+      weights:
+        specific_force: 1.0
+        rotation: 10.0
+        # surge, sway, heave, roll tilt, pitch tilt, yaw
+        position: [20.0, 20.0, 20.0, 0.0, 0.0, 2.0]
+        velocity: [10.0, 10.0, 10.0, 0.0, 0.0, 1.0]
+        acceleration: [0.01, 0.01, 0.01, 0.001, 0.001, 0.001]
+        # live, per channel (surge-pitch, sway-roll, heave, yaw): perceived-error
+        # weights fall as exp(-t / trust_time_s) over the held reference's horizon
+        trust_time_s: [1.0e+6, 1.0e+6, 0.1, 0.1]
+      fallback:
+        deadline_ms: 8.0
+        misses_before_fade: 10
+        fade_time_s: 1.0
+        recover_after: 20
+        tracking_frequency: 3.0
+      workspace:
+        crank_angle_margin_deg: 3.0
+        max_condition: 20.0

@@ -71,6 +71,7 @@ def test_package_xml():
 ROSDEP_KEYS = {
     'ament_index_python': 'ament_index_python', 'builtin_interfaces': 'builtin_interfaces',
     'control': 'python3-control-pip', 'slycot': 'python3-slycot-pip',
+    'daqp': 'python3-daqp-pip',
     'diagnostic_msgs': 'diagnostic_msgs', 'geometry_msgs': 'geometry_msgs',
     'launch': 'launch', 'launch_ros': 'launch_ros', 'matplotlib': 'python3-matplotlib',
     'nav_msgs': 'nav_msgs', 'numpy': 'python3-numpy', 'pinocchio': 'pinocchio',

@@ -2,6 +2,7 @@
 
 import itertools
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -129,6 +130,63 @@ def euler_rates_to_angular_velocity(angles, rates, accelerations):
     return omega, omega_dot
 
 
+class WashoutParts(NamedTuple):
+    """The washout's reference of one period before the parts are summed (Euler coordinates).
+
+    Attributes
+    ----------
+    coordinates, rates, accelerations : numpy.ndarray, shape (6,)
+        The high-pass part ``[x, y, z, roll, pitch, yaw]`` and its first and
+        second derivatives [m, rad; /s; /s^2], tilt not included.
+    tilt, tilt_rate, tilt_acceleration : numpy.ndarray, shape (2,)
+        The tilt-coordination part ``[roll, pitch]`` [rad, rad/s, rad/s^2].
+    """
+
+    coordinates: np.ndarray
+    rates: np.ndarray
+    accelerations: np.ndarray
+    tilt: np.ndarray
+    tilt_rate: np.ndarray
+    tilt_acceleration: np.ndarray
+
+
+def check_excursion_box(kinematics, bounds, workspace, name):
+    """Raise ConfigError unless all 3^6 corners of the box ``home +- bounds`` pass the IK checks.
+
+    Parameters
+    ----------
+    kinematics : parallel_platform.kinematics.PlatformKinematics
+    bounds : numpy.ndarray, shape (6,)
+        Half-widths ``[x, y, z, roll, pitch, yaw]`` about home [m, rad]; the
+        corners' orientations are ``Rz(yaw) Ry(pitch) Rx(roll)``.
+    workspace : parallel_platform.driving.cueing_config.WorkspaceCheck
+        Crank-angle margin and largest cond(S) at every corner.
+    name : str
+        The configuration the box belongs to, for the error.
+    """
+    platform = kinematics.platform
+    lower, upper = platform.actuator.angle_limits
+    margin = workspace.crank_angle_margin
+    for signs in itertools.product((-1.0, 0.0, 1.0), repeat=6):
+        offset = np.array(signs) * bounds
+        position = platform.home_position + offset[:3]
+        rotation = pin.rpy.rpyToMatrix(*offset[3:])
+        try:
+            angles = kinematics.crank_angles(position, rotation)
+        except KinematicsError as error:
+            raise ConfigError(f'{name}: excursion corner {np.round(offset, 3).tolist()} is '
+                              f'unreachable: {error}') from error
+        if np.any(angles < lower + margin) or np.any(angles > upper - margin):
+            raise ConfigError(
+                f'{name}.workspace.crank_angle_margin_deg: crank angles '
+                f'{np.round(np.rad2deg(angles), 1).tolist()} deg at excursion corner '
+                f'{np.round(offset, 3).tolist()} come within the margin of the limits')
+        condition = np.linalg.cond(kinematics.actuator_jacobian(position, rotation, angles))
+        if condition > workspace.max_condition:
+            raise ConfigError(f'{name}.workspace.max_condition: cond(S) {condition:.1f} at '
+                              f'excursion corner {np.round(offset, 3).tolist()}')
+
+
 class ClassicalWashout:
     """Classical washout with tilt coordination, inside the platform's workspace by construction.
 
@@ -235,27 +293,7 @@ class ClassicalWashout:
                 f'{np.round(np.rad2deg(self.bounds[3:]), 2).tolist()} deg (tilt included) exceeds '
                 f'the workspace +-{math.degrees(platform.workspace_rotation):.1f} deg; lower '
                 'scale, input_limit_deg or tilt.max_tilt_deg')
-        lower, upper = platform.actuator.angle_limits
-        margin = self.config.workspace.crank_angle_margin
-        for signs in itertools.product((-1.0, 0.0, 1.0), repeat=6):
-            offset = np.array(signs) * self.bounds
-            position = platform.home_position + offset[:3]
-            rotation = pin.rpy.rpyToMatrix(*offset[3:])
-            try:
-                angles = self.kinematics.crank_angles(position, rotation)
-            except KinematicsError as error:
-                raise ConfigError(f'{name}: excursion corner {np.round(offset, 3).tolist()} is '
-                                  f'unreachable: {error}') from error
-            if np.any(angles < lower + margin) or np.any(angles > upper - margin):
-                raise ConfigError(
-                    f'{name}.workspace.crank_angle_margin_deg: crank angles '
-                    f'{np.round(np.rad2deg(angles), 1).tolist()} deg at excursion corner '
-                    f'{np.round(offset, 3).tolist()} come within the margin of the limits')
-            condition = np.linalg.cond(self.kinematics.actuator_jacobian(position, rotation,
-                                                                         angles))
-            if condition > self.config.workspace.max_condition:
-                raise ConfigError(f'{name}.workspace.max_condition: cond(S) {condition:.1f} at '
-                                  f'excursion corner {np.round(offset, 3).tolist()}')
+        check_excursion_box(self.kinematics, self.bounds, self.config.workspace, name)
 
     # -- running ---------------------------------------------------------------------------------
 
@@ -270,6 +308,8 @@ class ClassicalWashout:
         self.input_limited_steps = 0
         self.tilt_rate_limited_steps = 0
         self.smallest_crank_margin = math.inf
+        self.parts = WashoutParts(np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(2),
+                                  np.zeros(2), np.zeros(2))
 
     def neutral_state(self):
         """The home pose at rest, as a ``DesiredState``."""
@@ -340,6 +380,8 @@ class ClassicalWashout:
         total_accelerations = accelerations.copy()
         total_accelerations[3:5] += tilt_acceleration
         reference = self._reference(coordinates, rates, total_accelerations)
+        self.parts = WashoutParts(self._coordinates.copy(), self._rates.copy(), accelerations,
+                                  self._tilt.copy(), self._tilt_rate.copy(), tilt_acceleration)
 
         h = self.period
         self._coordinates += self._rates * h + 0.5 * accelerations * h * h

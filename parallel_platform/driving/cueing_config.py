@@ -1,4 +1,4 @@
-"""Washout presets: the channel settings of ``config/cueing.yaml`` and their loader."""
+"""Cueing presets of ``config/cueing.yaml``: washout channels, MPC settings, their loaders."""
 
 from dataclasses import dataclass
 import math
@@ -184,7 +184,7 @@ def cueing_config_from_dict(document, preset=None, source='cueing'):
     if not isinstance(document, dict) or 'cueing' not in document:
         raise ConfigError(f'{source}: expected a top-level mapping "cueing"')
     root = FieldReader(document['cueing'], 'cueing')
-    root.reject_unknown(('default_preset', 'presets'))
+    root.reject_unknown(('default_preset', 'presets', 'mpc_presets'))
     presets = root.section('presets')
     if preset is None:
         preset = root.choice('default_preset', tuple(presets.mapping))
@@ -255,3 +255,215 @@ def preset_names(path=None):
         return tuple(document['cueing']['presets'])
     except (OSError, yaml.YAMLError, KeyError, TypeError) as error:
         raise ConfigError(f'{path}: cannot read the cueing presets: {error}') from error
+
+
+# -- model-predictive cueing ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MpcWeights:
+    """Cost weights of the MPC, per squared value and cueing sample.
+
+    Attributes
+    ----------
+    specific_force : float
+        On perceived specific-force error [1/(m/s^2)^2].
+    rotation : float
+        On perceived rotation error [1/(rad/s)^2].
+    position, velocity, acceleration : numpy.ndarray, shape (6,)
+        Pull to neutral of the coordinates surge, sway, heave, roll tilt,
+        pitch tilt, yaw [1/unit^2].
+    trust_time : numpy.ndarray, shape (4,)
+        Live (reference held), per channel (surge-pitch, sway-roll, heave,
+        yaw): the perceived-error weights fall as ``exp(-t / trust_time)``
+        over the horizon [s]; a preview keeps them.
+    """
+
+    specific_force: float
+    rotation: float
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    trust_time: np.ndarray
+
+
+@dataclass(frozen=True)
+class MpcFallback:
+    """What the MPC does when a solve is late or fails.
+
+    Attributes
+    ----------
+    deadline : float
+        A solve taking longer is discarded as late [s].
+    misses_before_fade : int
+        Misses in a row (each playing the shifted plan) before the fade to the washout.
+    fade_time : float
+        Duration of the fade to the washout tracker, and back [s].
+    recover_after : int
+        Successful solves in a row before fading back.
+    tracking_frequency : float
+        Natural frequency of the critically damped tracker of the washout [rad/s].
+    """
+
+    deadline: float
+    misses_before_fade: int
+    fade_time: float
+    recover_after: int
+    tracking_frequency: float
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """One model-predictive cueing preset (``cueing.mpc_presets``).
+
+    Attributes
+    ----------
+    name : str
+    fallback_preset : str
+        The washout preset run beside it (roll and pitch rotation parts, fallback).
+    rate_hz : float
+        Cueing (solve) rate [Hz].
+    horizon_s : float
+        Prediction horizon [s].
+    translation_box, rotation_box : numpy.ndarray, shape (3,)
+        Pose box about home [m], [rad] (roll, pitch, yaw), checked by inverse
+        kinematics at its corners.
+    max_velocity, max_acceleration : numpy.ndarray, shape (3,)
+        Translation limits [m/s], [m/s^2]; the acceleration also brakes.
+    tilt_rate_limit : float
+        Largest tilt rate [rad/s].
+    tilt_max_acceleration : float
+        [rad/s^2].
+    yaw_max_velocity, yaw_max_acceleration : float
+        [rad/s], [rad/s^2].
+    weights : MpcWeights
+    fallback : MpcFallback
+    workspace : WorkspaceCheck
+    """
+
+    name: str
+    fallback_preset: str
+    rate_hz: float
+    horizon_s: float
+    translation_box: np.ndarray
+    rotation_box: np.ndarray
+    max_velocity: np.ndarray
+    max_acceleration: np.ndarray
+    tilt_rate_limit: float
+    tilt_max_acceleration: float
+    yaw_max_velocity: float
+    yaw_max_acceleration: float
+    weights: MpcWeights
+    fallback: MpcFallback
+    workspace: WorkspaceCheck
+
+    @property
+    def deadline(self):
+        """Solve deadline [s]."""
+        return self.fallback.deadline
+
+
+_MPC_KEYS = ('fallback_preset', 'rate_hz', 'horizon_s', 'box', 'translation', 'tilt', 'yaw',
+             'weights', 'fallback', 'workspace')
+
+
+def mpc_config_from_dict(document, preset, source='cueing'):
+    """Build a :class:`MpcConfig` from a parsed ``cueing.yaml`` document.
+
+    Raises
+    ------
+    parallel_platform.config.ConfigError
+        Naming the field and its allowed range.
+    """
+    if not isinstance(document, dict) or 'cueing' not in document:
+        raise ConfigError(f'{source}: expected a top-level mapping "cueing"')
+    root = FieldReader(document['cueing'], 'cueing')
+    presets = root.section('mpc_presets')
+    if preset not in presets.mapping:
+        raise ConfigError(f'cueing.mpc_presets: no preset {preset!r} (have '
+                          f'{", ".join(sorted(presets.mapping))})')
+    reader = presets.section(preset)
+    reader.reject_unknown(_MPC_KEYS)
+    washouts = tuple(root.section('presets').mapping)
+    fallback_preset = reader.choice('fallback_preset', washouts)
+    node = reader.section('box')
+    node.reject_unknown(('translation', 'rotation_deg'))
+    translation_box = _bounded_vector(node, 'translation', 3, 0.001, 0.15)
+    rotation_box = np.deg2rad(_bounded_vector(node, 'rotation_deg', 3, 0.1, 15.0))
+    node = reader.section('translation')
+    node.reject_unknown(('max_velocity', 'max_acceleration'))
+    max_velocity = _bounded_vector(node, 'max_velocity', 3, 0.01, 2.0)
+    max_acceleration = _bounded_vector(node, 'max_acceleration', 3, 0.1, 20.0)
+    node = reader.section('tilt')
+    node.reject_unknown(('rate_limit_deg', 'max_acceleration_deg'))
+    tilt_rate = math.radians(_bounded_number(node, 'rate_limit_deg', 0.1, 10.0, 3.0))
+    tilt_acceleration = math.radians(_bounded_number(node, 'max_acceleration_deg', 1.0, 500.0))
+    node = reader.section('yaw')
+    node.reject_unknown(('max_velocity_deg', 'max_acceleration_deg'))
+    yaw_velocity = math.radians(_bounded_number(node, 'max_velocity_deg', 0.1, 200.0))
+    yaw_acceleration = math.radians(_bounded_number(node, 'max_acceleration_deg', 1.0, 2000.0))
+    node = reader.section('weights')
+    node.reject_unknown(('specific_force', 'rotation', 'position', 'velocity', 'acceleration',
+                         'trust_time_s'))
+    weights = MpcWeights(
+        specific_force=_bounded_number(node, 'specific_force', 0.0, 1e6),
+        rotation=_bounded_number(node, 'rotation', 0.0, 1e6),
+        position=_bounded_vector(node, 'position', 6, 0.0, 1e6),
+        velocity=_bounded_vector(node, 'velocity', 6, 0.0, 1e6),
+        acceleration=_bounded_vector(node, 'acceleration', 6, 0.0, 1e6),
+        trust_time=_bounded_vector(node, 'trust_time_s', 4, 0.01, 1e6))
+    node = reader.section('fallback')
+    node.reject_unknown(('deadline_ms', 'misses_before_fade', 'fade_time_s', 'recover_after',
+                         'tracking_frequency'))
+    fallback = MpcFallback(
+        deadline=1e-3 * _bounded_number(node, 'deadline_ms', 0.1, 1000.0),
+        misses_before_fade=int(_bounded_number(node, 'misses_before_fade', 1, 1000)),
+        fade_time=_bounded_number(node, 'fade_time_s', 0.01, 60.0),
+        recover_after=int(_bounded_number(node, 'recover_after', 1, 1000)),
+        tracking_frequency=_bounded_number(node, 'tracking_frequency', 0.1, 50.0))
+    node = FieldReader(reader.mapping.get('workspace', {}), reader.name('workspace'))
+    node.reject_unknown(_WORKSPACE_KEYS)
+    workspace = WorkspaceCheck(
+        crank_angle_margin=math.radians(
+            _bounded_number(node, 'crank_angle_margin_deg', 0.0, 45.0, 3.0)),
+        max_condition=_bounded_number(node, 'max_condition', 1.0, 1000.0, 20.0))
+    rate = _bounded_number(reader, 'rate_hz', 10.0, 1000.0)
+    horizon = _bounded_number(reader, 'horizon_s', 0.1, 5.0)
+    return MpcConfig(name=preset, fallback_preset=fallback_preset, rate_hz=rate,
+                     horizon_s=horizon, translation_box=translation_box,
+                     rotation_box=rotation_box, max_velocity=max_velocity,
+                     max_acceleration=max_acceleration, tilt_rate_limit=tilt_rate,
+                     tilt_max_acceleration=tilt_acceleration, yaw_max_velocity=yaw_velocity,
+                     yaw_max_acceleration=yaw_acceleration, weights=weights,
+                     fallback=fallback, workspace=workspace)
+
+
+def _mpc_document(path):
+    return default_config_dir() / 'cueing.yaml' if path is None else path
+
+
+def mpc_preset_names(path=None):
+    """Names of the MPC presets in a cueing YAML file (none: an empty tuple)."""
+    path = Path(_mpc_document(path))
+    try:
+        document = yaml.safe_load(path.read_text())
+        return tuple(document['cueing'].get('mpc_presets') or ())
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as error:
+        raise ConfigError(f'{path}: cannot read the cueing presets: {error}') from error
+
+
+def load_mpc_config(path=None, preset=None):
+    """Load one MPC preset and the washout preset it falls back to.
+
+    Returns
+    -------
+    (MpcConfig, CueingConfig)
+
+    Raises
+    ------
+    parallel_platform.config.ConfigError
+        If the file cannot be read or a field is invalid (named, with its range).
+    """
+    path = _mpc_document(path)
+    config = load_config_file(path, 'cueing', mpc_config_from_dict, preset)
+    return config, load_cueing_config(path, config.fallback_preset)

@@ -11,8 +11,10 @@ import numpy as np
 
 from parallel_platform.config import ConfigError
 from parallel_platform.driving.cueing import ClassicalWashout
-from parallel_platform.driving.cueing_config import load_cueing_config
+from parallel_platform.driving.cueing_config import (load_cueing_config, load_mpc_config,
+                                                     mpc_preset_names)
 from parallel_platform.driving.motion import neutral_motion, VehicleMotion
+from parallel_platform.driving.mpc_cueing import MpcCueing
 from parallel_platform.driving.pcap import read_pcap
 from parallel_platform.driving.profiles import make_profile, PROFILES
 from parallel_platform.driving.scenarios import resolve_scenario
@@ -70,7 +72,7 @@ class SourceSettings:
         Non-empty: play this pcap capture of the stream in the source's time
         instead of listening to a game (see :class:`TelemetryReplay`).
     cueing_preset : str
-        Washout preset of the cueing file.
+        Washout or MPC preset of the cueing file.
     cueing_file : str
         Cueing YAML; empty: ``config/cueing.yaml``.
     """
@@ -410,9 +412,16 @@ def check_telemetry_address(address, allow_non_loopback):
 
 
 def make_washout(platform, rate, settings):
-    """The washout of ``settings.cueing_preset`` (from ``cueing_file``) at ``rate`` [Hz]."""
+    """The cueing of ``settings.cueing_preset`` (from ``cueing_file``) at ``rate`` [Hz].
+
+    A washout preset gives a :class:`ClassicalWashout`, an MPC preset
+    (``cueing.mpc_presets``) a :class:`MpcCueing` (live: reference held).
+    """
     setting = 'cueing_file' if settings.cueing_file else 'cueing_preset'
     try:
+        if settings.cueing_preset in mpc_preset_names(settings.cueing_file or None):
+            configs = load_mpc_config(settings.cueing_file or None, settings.cueing_preset)
+            return MpcCueing(platform, *configs, 1.0 / rate)
         config = load_cueing_config(settings.cueing_file or None, settings.cueing_preset)
         return ClassicalWashout(platform, config, 1.0 / rate)
     except ConfigError as error:

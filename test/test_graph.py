@@ -98,7 +98,7 @@ def test_imu_through_ros_matches_the_offline_runner(seed_steps):
 class _OutsideDriver:
     """A reference publisher that knows only the documented topics and message types."""
 
-    def __init__(self, domain_id, heave):
+    def __init__(self, domain_id, heave, turn, axis):
         from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
@@ -110,7 +110,7 @@ class _OutsideDriver:
         self.types = (PoseStamped, TwistStamped, AccelStamped)
         self.publishers = [self.node.create_publisher(kind, f'/platform/reference/{name}', qos)
                            for kind, name in zip(self.types, ('pose', 'twist', 'accel'))]
-        self.heave = heave
+        self.heave, self.turn, self.axis = heave, turn, np.asarray(axis, dtype=float)
         self.next_stamp = 0
         self.states = []
         self.node.create_subscription(Clock, '/clock', self._on_clock, 10)
@@ -128,21 +128,23 @@ class _OutsideDriver:
         executor.remove_node(self.node)
         executor.shutdown(timeout_sec=1.0)
 
-    def _target(self, stamp):
-        """Heave: at rest until 1.2 s, a cosine move of ``heave`` over 1 s, then at rest."""
+    @staticmethod
+    def _shape(stamp):
+        """At rest until 1.2 s, a cosine move from 0 to 1 over 1 s, then at rest: value and
+        its first two time derivatives."""
         t = (stamp * 1e-9 - 1.2)
         if t <= 0.0:
             return 0.0, 0.0, 0.0
         if t >= 1.0:
-            return self.heave, 0.0, 0.0
+            return 1.0, 0.0, 0.0
         w = np.pi
-        return (0.5 * self.heave * (1.0 - np.cos(w * t)), 0.5 * self.heave * w * np.sin(w * t),
-                0.5 * self.heave * w * w * np.cos(w * t))
+        return 0.5 * (1.0 - np.cos(w * t)), 0.5 * w * np.sin(w * t), 0.5 * w * w * np.cos(w * t)
 
     def _on_state(self, message):
-        position = message.pose.pose.position
+        position, orientation = message.pose.pose.position, message.pose.pose.orientation
         stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
-        self.states.append((stamp, position.x, position.y, position.z))
+        self.states.append((stamp, position.x, position.y, position.z, orientation.x,
+                            orientation.y, orientation.z, orientation.w))
 
     def _on_clock(self, message):
         now = message.clock.sec * 1_000_000_000 + message.clock.nanosec
@@ -152,16 +154,25 @@ class _OutsideDriver:
 
     def _publish(self, stamp):
         pose_type, twist_type, accel_type = self.types
-        height, velocity, acceleration = self._target(stamp)
+        value, rate, second = self._shape(stamp)
         pose, twist, accel = pose_type(), twist_type(), accel_type()
         for message in (pose, twist, accel):
             message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp,
                                                                             1_000_000_000)
             message.header.frame_id = 'base'
-        pose.pose.position.z = self.home_z + height
-        pose.pose.orientation.w = 1.0
-        twist.twist.linear.z = velocity
-        accel.accel.linear.z = acceleration
+        pose.pose.position.z = self.home_z + self.heave * value
+        twist.twist.linear.z = self.heave * rate
+        accel.accel.linear.z = self.heave * second
+        # A turn by `turn * value` about the fixed base axis: the unit quaternion
+        # (axis sin(angle/2), cos(angle/2)) of REP 103, the rate and its derivative along it.
+        half = 0.5 * self.turn * value
+        orientation = pose.pose.orientation
+        orientation.x, orientation.y, orientation.z = self.axis * np.sin(half)
+        orientation.w = np.cos(half)
+        twist.twist.angular.x, twist.twist.angular.y, twist.twist.angular.z = (
+            self.axis * self.turn * rate)
+        accel.accel.angular.x, accel.accel.angular.y, accel.accel.angular.z = (
+            self.axis * self.turn * second)
         for publisher, message in zip(self.publishers, (pose, twist, accel)):
             publisher.publish(message)
 
@@ -173,9 +184,13 @@ class _OutsideDriver:
 
 
 def test_an_outside_node_drives_the_platform_through_the_documented_topics(tmp_path):
-    """The driver reads the home height from the YAML and knows nothing else of the package."""
+    """The driver reads the home height from the YAML and knows nothing else of the package:
+    it writes its pose by the message definitions (REP 103 quaternion, x y z w) and reads the
+    platform's forward-kinematics pose the same way, so a component order or a rotation
+    direction that the package got wrong on both sides shows here."""
     document = yaml.safe_load((REPO / 'config' / 'platform.yaml').read_text())
-    driver = _OutsideDriver(52, heave=0.03)
+    axis = np.array([1.0, -2.0, 2.0]) / 3.0          # roll, pitch and yaw together
+    driver = _OutsideDriver(52, heave=0.03, turn=np.radians(2.0), axis=axis)
     driver.home_z = float(document['platform']['home_position'][2])
     try:
         # Compensator off: it trades pose for acceleration (its command integrates away from
@@ -191,6 +206,10 @@ def test_an_outside_node_drives_the_platform_through_the_documented_topics(tmp_p
     # 3 cm up and at rest again: the FK height within 1 mm of the target, no sideways drift.
     np.testing.assert_allclose(late[:, 3], driver.home_z + 0.03, atol=1e-3)
     assert np.max(np.abs(late[:, 1:3])) < 1e-3
+    # Turned by 2 deg about the axis: the quaternion (axis sin 1 deg, cos 1 deg), either sign.
+    quaternions = late[:, 4:8] * np.sign(late[:, 7:8])
+    expected = np.concatenate([axis * np.sin(np.radians(1.0)), [np.cos(np.radians(1.0))]])
+    np.testing.assert_allclose(quaternions, np.tile(expected, (len(late), 1)), atol=5e-4)
     assert summary['rms_error_off'] < 0.2, summary
 
 

@@ -165,3 +165,17 @@ def test_a_node_parameter_is_refused_beyond_either_end_of_its_range():
     for bad in ([0.0] * 5 + [-1.5], [1.5] + [0.0] * 5):
         with pytest.raises(ParameterError, match='out of range'):
             vector.check(bad)
+
+
+# -- the controller's reference check --------------------------------------------------------
+
+
+@pytest.mark.parametrize('axis, sign', list(itertools.product(range(3), (1.0, -1.0))))
+def test_the_controller_refuses_a_reference_beyond_each_face(platform, axis, sign):
+    from parallel_platform.control import check_reference, DesiredState, ReferenceRejected
+    offset = np.zeros(3)
+    offset[axis] = sign * 0.98 * platform.workspace_translation
+    check_reference(platform, DesiredState(platform.home_position + offset, np.eye(3)))
+    offset[axis] = sign * 1.02 * platform.workspace_translation
+    with pytest.raises(ReferenceRejected, match='outside the workspace'):
+        check_reference(platform, DesiredState(platform.home_position + offset, np.eye(3)))

@@ -8,6 +8,7 @@ rotation about a fixed axis, an ODE solution of ``dR/dt = [w]x R``, the accelera
 offset point as the second derivative of its position.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -18,6 +19,7 @@ from scipy.integrate import solve_ivp
 from parallel_platform.driving.cueing import euler_rates_to_angular_velocity
 from parallel_platform.measurement import imu_acceleration_in_base, ImuMeasurement
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
+from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
 
 PERIOD = 1e-3
 START = pin.rpy.rpyToMatrix(0.4, -0.7, 1.9)          # a general starting orientation
@@ -158,6 +160,20 @@ def test_imu_linear_of_a_rotated_sensor_at_rest_reads_gravity_away():
     np.testing.assert_allclose(measurement.offset, bias, atol=1e-12)
     np.testing.assert_allclose(measurement.linear(force + bias, np.zeros(3), START), 0.0,
                                atol=1e-12)
+
+
+def test_the_simulated_imu_of_a_tilted_platform_reads_gravity_in_its_rotated_frame(platform):
+    """The simulator's first sample, at rest at a tilted pose: ``-(R R_m)^T g`` (at home the
+    order of ``R`` and ``R_m`` cannot show)."""
+    ideal = load_default_simulator_config().ideal()
+    imu = dataclasses.replace(ideal.imu, mounting_rotation=MOUNTING, mounting_position=OFFSET)
+    rotation = pin.rpy.rpyToMatrix(0.1, -0.15, 0.2)
+    simulator = PlatformSimulator(platform, dataclasses.replace(ideal, imu=imu),
+                                  platform.home_position, rotation)
+    sample = simulator.imu_sample()
+    np.testing.assert_allclose(sample.specific_force, -(rotation @ MOUNTING).T @ platform.gravity,
+                               atol=1e-8)
+    np.testing.assert_allclose(sample.angular_velocity, 0.0, atol=1e-12)
 
 
 def test_batch_imu_acceleration_of_a_rotated_offset_sensor():

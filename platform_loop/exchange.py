@@ -20,7 +20,8 @@ VERSION = 1
 #: Header slots (int64).
 (H_MAGIC, H_VERSION, H_LOOP_PID, H_ORIGIN_NS, H_PERIOD_NS, H_RING_COUNT, H_HEARTBEAT_NS,
  H_STOP, H_LOOP_STATE, H_LOCKSTEP, H_REFERENCE_SEQ, H_REQUEST_SEQ, H_ACK_SEQ, H_ACK_OK,
- H_STATUS_SEQ, H_REFERENCE_COUNT, H_WAITING_FOR_NS, H_BRIDGE_PID, H_RING_READ) = range(19)
+ H_STATUS_SEQ, H_REFERENCE_COUNT, H_WAITING_FOR_NS, H_BRIDGE_PID, H_RING_READ,
+ H_INJECT_STALL_US) = range(20)
 HEADER_SLOTS = 32
 
 #: Loop states (header H_LOOP_STATE).
@@ -55,6 +56,8 @@ RECORD_WIDTH = _offset
 RING_LENGTH = 8192
 
 STATUS_FLOATS = 96
+#: Status texts: drive reason, drive fault, controller error, stop reason, real-time set-up.
+STATUS_TEXTS = 5
 TEXT_BYTES = 512
 
 #: The drive states by number in records (DriveState order of values).
@@ -81,7 +84,7 @@ def _layout():
              ('reference', np.float64, (REFERENCE_SLOTS, REFERENCE_FLOATS)),
              ('request', np.int64, (4,)),
              ('ack_text', np.uint8, (TEXT_BYTES,)), ('status', np.float64, (STATUS_FLOATS,)),
-             ('status_text', np.uint8, (4, TEXT_BYTES)),
+             ('status_text', np.uint8, (STATUS_TEXTS, TEXT_BYTES)),
              ('ring', np.float64, (RING_LENGTH, RECORD_WIDTH))]
     offsets, total = {}, 0
     for name, dtype, shape in parts:
@@ -227,7 +230,7 @@ class Exchange:
     # -- status (loop writes, ROS side reads) ------------------------------------------------
 
     def write_status(self, values, texts):
-        """Rewrite the status block: ``values`` (floats) and up to four ``texts``."""
+        """Rewrite the status block: ``values`` (floats) and up to `STATUS_TEXTS` ``texts``."""
         header, segment = self.header, self.segment
         header[H_STATUS_SEQ] += 1
         segment.status[:len(values)] = values

@@ -108,7 +108,10 @@ class ControlLoop:
         self.reference_stale = False
         self.output = drive.update(0.0)
         self.stop_reason = ''
+        self.setup = ''
         self.shutting_down = False
+        self.now_ns = now_ns            # the steady clock; a test may give a virtual one
+        self.time_s = 0.0               # the hardware time of the last period [s]
 
     # -- inputs from the ROS side ------------------------------------------------------------
 
@@ -176,9 +179,9 @@ class ControlLoop:
         beat = int(self.exchange.header[ex.H_HEARTBEAT_NS])
         if self.bridge_lost or beat == 0:
             return
-        if now_ns() - beat > self.settings.bridge_timeout * 1e9:
-            self.lose_bridge(time_s, 'ROS side silent for '
-                             f'{(now_ns() - beat) * 1e-9:.2f} s')
+        silent = time.monotonic_ns() - beat
+        if silent > self.settings.bridge_timeout * 1e9:
+            self.lose_bridge(time_s, f'ROS side silent for {silent * 1e-9:.2f} s')
 
     def lose_bridge(self, time_s, why):
         """The ROS side is gone: stop the platform under control (lower it to the park pose)."""
@@ -197,7 +200,7 @@ class ControlLoop:
         numpy.ndarray
             The period's record (a view rewritten by the next period).
         """
-        time_s = index * self.period
+        time_s = self.time_s = index * self.period
         drive, control, feedback = self.drive, self.control, self.feedback
         record, s = self.record, self.slices
         reading = self.hardware.read(time_s)
@@ -227,7 +230,7 @@ class ControlLoop:
                 self.enable_pending = not ok
         result = self.output = drive.update(time_s)
         self.hardware.write(result.torques, result.brake, time_s)
-        written = now_ns()
+        written = self.now_ns()
         drive.maintain(time_s)
         record[s['period']] = index
         record[s['angles']] = reading.angles
@@ -282,16 +285,19 @@ class ControlLoop:
         values += [drive.counters[name] for name in COUNTER_NAMES]
         output = self.output
         self.exchange.write_status(values, [output.reason, output.fault or '',
-                                            control.last_error, self.stop_reason])
+                                            control.last_error, self.stop_reason, self.setup])
 
 
-def run_realtime(loop, stop, on_setup=None):
+def run_realtime(loop, stop, clock=now_ns, sleep=sleep_until):
     """Run ``loop`` on absolute deadlines of the steady clock until ``stop()`` is true.
 
     An overrun skips whole periods (counted as missed); a period whose write lands after
     the next period's deadline is a deadline miss. The young generation of the garbage
-    collector is collected after the write, in the period's slack.
+    collector is collected after the write, in the period's slack. ``clock`` and
+    ``sleep`` (the steady clock [ns] and an absolute sleep) may be a test's virtual ones.
     """
+    now_ns, sleep_until = clock, sleep
+    loop.now_ns = clock
     exchange = loop.exchange
     header = exchange.header
     period_ns = loop.period_ns
@@ -319,6 +325,12 @@ def run_realtime(loop, stop, on_setup=None):
             due = origin + index * period_ns
             late = wake - due
         loop.check_bridge(index * loop.period)
+        stall = int(header[ex.H_INJECT_STALL_US])
+        if stall:
+            # Fault injection (tests): the thread stalls once, as a page fault or a
+            # higher-priority task would stall it.
+            header[ex.H_INJECT_STALL_US] = 0
+            sleep_until(now_ns() + stall * 1000)
         record = loop.run_period(index, due)
         finished = now_ns()
         record[record_slices['wake_late']] = late * 1e-9
@@ -336,7 +348,7 @@ def run_realtime(loop, stop, on_setup=None):
     return index
 
 
-def run_lockstep(loop, stop, on_setup=None):
+def run_lockstep(loop, stop):
     """Run ``loop`` period after period on the hardware's own time until ``stop()`` is true.
 
     Before period ``k`` the loop publishes its time (the ROS side turns it into

@@ -61,7 +61,7 @@ def build_loop(settings, exchange):
     limits = load_drive_limits(_path(settings.get('drive_file'), 'drive.yaml'), platform)
     hardware = SimulatedHardware(platform, period, simulator_config, position=position,
                                  command_timeout=float(settings.get('hardware_command_timeout_s',
-                                                                    limits.command_timeout)))
+                                                                    0.01)))
     controller = build_dynamic_controller(platform, control_config,
                                           settings.get('executor', 'auto'))
     guard_config = load_guard_config(_path(settings.get('guards_file'), 'guards.yaml'))
@@ -107,20 +107,18 @@ class Shutdown:
     def __init__(self, loop, bridge_pid):
         self.loop = loop
         self.bridge_pid = bridge_pid
+        self.parent = os.getppid()
         self.signalled = False
         self.since = None
 
     def bridge_alive(self):
-        """Whether the ROS side's process still exists."""
+        """Whether the ROS side's process (this one's parent) still runs.
+
+        A dead parent reparents this process (a zombie still answers ``kill(pid, 0)``).
+        """
         if not self.bridge_pid:
             return True
-        try:
-            os.kill(self.bridge_pid, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
-        return True
+        return os.getppid() == self.parent == self.bridge_pid
 
     def __call__(self):
         loop = self.loop
@@ -130,7 +128,7 @@ class Shutdown:
                 return False
             self.since = time.monotonic()
             header[ex.H_LOOP_STATE] = ex.LOOP_STOPPING
-            now = loop.counts['periods'] * loop.period
+            now = loop.time_s
             loop.shutting_down = True
             if loop.drive.state is DriveState.ENABLED:
                 if loop.settings.lockstep:
@@ -186,7 +184,7 @@ def main(argv=None):
         loop = build_loop(settings, exchange)
     except Exception as error:      # every configuration error ends here, in one line
         header[ex.H_LOOP_STATE] = ex.LOOP_FAILED
-        print(f'loop: {type(error).__name__}: {str(error).splitlines()[0]}', file=sys.stderr)
+        _say(f'loop: {type(error).__name__}: {str(error).splitlines()[0]}')
         exchange.close(unlink=False)
         return 2
     shutdown = Shutdown(loop, bridge_pid)
@@ -195,13 +193,13 @@ def main(argv=None):
     def on_signal(number, frame):
         shutdown.signalled = True
         if not shutdown.bridge_alive():
-            loop.lose_bridge(loop.counts['periods'] * loop.period, 'ROS side process died')
+            loop.lose_bridge(loop.time_s, 'ROS side process died')
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    for line in setup_real_time(int(settings.get('rt_priority', 0)),
-                                tuple(settings.get('cpus', ())),
-                                bool(settings.get('lock_memory', False))):
-        print(f'loop: {line}', file=sys.stderr)
+    lines = setup_real_time(int(settings.get('rt_priority', 0)), tuple(settings.get('cpus', ())),
+                            bool(settings.get('lock_memory', False)))
+    loop.setup = '; '.join(lines)
+    _say(f'loop: real-time set-up: {loop.setup or "default scheduling"}')
     freeze_heap()
     runner = run_lockstep if loop.settings.lockstep else run_realtime
     try:
@@ -211,9 +209,20 @@ def main(argv=None):
         loop.control.controller.inverse_dynamics.close()
         orphaned = not shutdown.bridge_alive()
         exchange.close(unlink=orphaned)
-    print(f'loop: exited after {periods} periods, drive {loop.output.state.value}: '
-          f'{loop.output.reason}', file=sys.stderr)
+    counts = loop.counts
+    _say(f'loop: exited after {periods} periods ({counts["skipped_periods"]} skipped, '
+         f'{counts["deadline_misses"]} late, {counts["slips"]} slips), drive '
+         f'{loop.output.state.value}: '
+         f'{loop.output.reason}' + (f' ({loop.stop_reason})' if loop.stop_reason else ''))
     return 0
+
+
+def _say(line):
+    """One line on stderr, which may be gone with the ROS side (then nothing is said)."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == '__main__':

@@ -71,7 +71,11 @@ def setup_real_time(priority=0, cpus=(), lock_memory=False):
         except (OSError, ValueError) as error:
             lines.append(f'SCHED_FIFO {priority} not applied ({error}); default scheduler')
     if lock_memory:
-        code = _LIBC.mlockall(3)        # MCL_CURRENT | MCL_FUTURE
+        # MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT: what is mapped stays resident, and new
+        # mappings are locked as they are touched rather than faulted in whole at once.
+        code = _LIBC.mlockall(7)
+        if code != 0:
+            code = _LIBC.mlockall(3)    # kernels before 4.4 have no MCL_ONFAULT
         if code == 0:
             lines.append('memory locked (mlockall)')
         else:

@@ -61,17 +61,18 @@ PARAMETERS = (
                   'feedback reference at every period (what the G_D error is computed from)'),
     ParameterSpec('true_state_decimation', 10, 'publish the true endplate state every N '
                   'state-stream samples', bounds=(1, 10000)),
-    ParameterSpec('rt_priority', 0, 'SCHED_FIFO priority of the loop (1-99; 0: default '
-                  'scheduler)', bounds=(0, 99)),
+    ParameterSpec('rt_priority', 80, 'real time: SCHED_FIFO priority of the loop (1-99; 0: '
+                  'the default scheduler); where the machine refuses it, the loop says so and '
+                  'runs on the default scheduler', bounds=(0, 99)),
     ParameterSpec('cpus', [-1], 'CPU affinity of the loop ([-1]: the last CPU when there are '
                   'two or more, so that the ROS side keeps the others; [] : none)',
                   bounds=(-1, 1023)),
     ParameterSpec('lock_memory', True, 'mlockall the loop process (where allowed)'),
     ParameterSpec('bridge_timeout_s', 0.5, 'real time: the loop stops the platform (controlled '
                   'stop) when this side is silent this long [s]', bounds=(0.01, 10.0)),
-    ParameterSpec('hardware_command_timeout_s', 0.005, 'the simulated drives\' own command '
-                  'watchdog: they brake when the loop writes nothing this long [s]',
-                  bounds=(0.0005, 1.0)),
+    ParameterSpec('hardware_command_timeout_s', 0.01, 'the simulated drives\' own command '
+                  'watchdog while their torque is on: they brake when the loop writes nothing '
+                  'this long [s]', bounds=(0.0005, 1.0)),
     ParameterSpec('reference_hold_s', 0.05, 'the newest reference sample is extrapolated this '
                   'long, then its pose is held at rest [s]', bounds=(0.0, 5.0)),
     ParameterSpec('lockstep_timeout_s', 2.0, 'lockstep: wall time to wait for a period\'s '
@@ -150,7 +151,7 @@ class LoopHost:
                 'anchor_frequency', 'angular_filter_frequency', 'transition_time_s')},
             'drive_file': driver_values['drive_file'],
             'enable_on_start': driver_values['enable_on_start'],
-            'rt_priority': values['rt_priority'], 'cpus': cpus,
+            'rt_priority': 0 if self.lockstep else values['rt_priority'], 'cpus': cpus,
             'lock_memory': values['lock_memory'],
             'bridge_timeout_s': values['bridge_timeout_s'],
             'hardware_command_timeout_s': values['hardware_command_timeout_s'],
@@ -286,11 +287,11 @@ class LoopHost:
         header = self.exchange.header
         settings = json.dumps(self.settings)
         if self.settings['arrangement'] == 'process':
+            # The loop's stderr is this process's: it still reaches the log when the ROS
+            # side has died and the loop is stopping the platform on its own.
             self.process = subprocess.Popen(
                 [sys.executable, '-m', 'platform_loop.process', '--exchange',
-                 self.exchange.name, '--settings', settings],
-                preexec_fn=_die_with_parent, stderr=subprocess.PIPE, text=True)
-            threading.Thread(target=self._forward_loop_output, daemon=True).start()
+                 self.exchange.name, '--settings', settings], preexec_fn=_die_with_parent)
         else:
             from platform_loop import process as loop_process
             self.thread = threading.Thread(
@@ -305,21 +306,13 @@ class LoopHost:
             time.sleep(0.01)
         state = int(header[ex.H_LOOP_STATE])
         if state != ex.LOOP_RUNNING:
-            raise RuntimeError(f'the loop did not start (state {state}): '
-                               + (self.setup_text or 'see its output'))
+            raise RuntimeError(f'the loop did not start (state {state}): see its output')
+        time.sleep(0.05)
+        self.setup_text = self.exchange.read_status()[1][4]
         self.streams.start()
         self.host.get_logger().info(
             f'loop host: {self.settings["mode"]} at {self.settings["rate_hz"]:g} Hz in a '
             f'{self.settings["arrangement"]}; {self.setup_text or "default scheduling"}')
-
-    def _forward_loop_output(self):
-        lines = []
-        for line in self.process.stderr:
-            line = line.rstrip()
-            print(line, file=sys.stderr, flush=True)
-            if line.startswith('loop: ') and not line.startswith('loop: exited'):
-                lines.append(line[len('loop: '):])
-                self.setup_text = '; '.join(lines)
 
     def loop_alive(self):
         """Whether the loop (process or thread) is still running."""

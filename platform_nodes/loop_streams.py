@@ -157,7 +157,7 @@ class StreamPublisher:
         """The statuses of the loop host and its three nodes from the status block."""
         values, texts = self.exchange.read_status()
         status = dict(zip(STATUS_NAMES, values))
-        reason, fault, control_error, stop_reason = texts
+        reason, fault, control_error, stop_reason, _ = texts
         header = self.exchange.header
         periods = status['periods']
         skipped = status['skipped_periods']

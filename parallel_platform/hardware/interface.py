@@ -52,15 +52,15 @@ class HardwareInterface(ABC):
     and :meth:`close` at the end. ``read`` and ``write`` run in the real-time thread: no
     allocation-heavy work, no blocking I/O beyond the bus, never a ROS call.
 
-    A back end keeps its own command watchdog, as a servo drive does: when no
-    :meth:`write` arrives within ``command_timeout`` it holds the last torque no
+    A back end keeps its own command watchdog, as a servo drive does: while its torque is
+    on, when no :meth:`write` arrives within ``command_timeout`` it holds the last torque no
     longer than that, then does its fault reaction (brake) and reports ``fault`` in its
     readings until :meth:`reset_fault`. That is what catches a stall of the real-time
     thread itself, which no code in that thread can.
     """
 
-    #: Seconds without a write before the hardware's own fault reaction.
-    command_timeout: float = 0.005
+    #: Seconds without a write (torque on) before the hardware's own fault reaction.
+    command_timeout: float = 0.01
 
     def configure(self):
         """Open the connection and check it can run at the loop's rate (raise HardwareError)."""

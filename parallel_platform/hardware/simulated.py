@@ -22,7 +22,8 @@ class SimulatedHardware(HardwareInterface):
     position, rotation : numpy.ndarray, optional
         Start pose of the endplate at rest (home when omitted).
     command_timeout : float
-        The simulated drives' own command watchdog [s] (see `HardwareInterface`).
+        The simulated drives' own command watchdog while their torque is on (brakes
+        released) [s] (see `HardwareInterface`).
 
     Notes
     -----
@@ -39,7 +40,7 @@ class SimulatedHardware(HardwareInterface):
     """
 
     def __init__(self, platform, period, config=None, position=None, rotation=None,
-                 command_timeout=0.005):
+                 command_timeout=0.01):
         config = config or load_default_simulator_config()
         config = dataclasses.replace(config, imu=dataclasses.replace(config.imu,
                                                                      rate=1.0 / period))
@@ -58,7 +59,7 @@ class SimulatedHardware(HardwareInterface):
         simulator = self.simulator
         steps = int(round((time - simulator.time) / self.timestep))
         for index in range(steps):
-            if (not self.fault and self.last_write is not None
+            if (not self.fault and self.last_write is not None and not simulator.brake_engaged
                     and simulator.time - self.last_write > self.command_timeout + 1e-12):
                 # The drives' fault reaction: torque off, brakes on.
                 self.fault = 'command_timeout'

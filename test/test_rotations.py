@@ -15,11 +15,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
+import yaml
 
+from parallel_platform.config import default_config_dir
 from parallel_platform.driving.cueing import euler_rates_to_angular_velocity
+from parallel_platform.kinematics import PlatformKinematics
 from parallel_platform.measurement import imu_acceleration_in_base, ImuMeasurement
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
+from platform_reference import ReferencePlatform
 
 PERIOD = 1e-3
 START = pin.rpy.rpyToMatrix(0.4, -0.7, 1.9)          # a general starting orientation
@@ -74,6 +78,25 @@ def test_integrator_with_a_turning_rate_axis_follows_the_ode():
     for _ in range(int(round(duration / PERIOD))):
         integrator.step(np.concatenate([np.zeros(3), acceleration]))
     assert np.linalg.norm(pin.log3(integrator.rotation @ exact.T)) < 1e-6
+
+
+# -- inverse kinematics ----------------------------------------------------------------------
+
+
+def test_crank_angles_at_general_orientations_match_an_independent_closed_form(platform):
+    """``PlatformKinematics`` against ``test/platform_reference.py`` (numpy from the YAML):
+    forward kinematics only inverts the package's own inverse, so both could share a
+    transposed rotation."""
+    reference = ReferencePlatform(yaml.safe_load((default_config_dir() / 'platform.yaml')
+                                                 .read_text()))
+    kinematics = PlatformKinematics(platform)
+    rng = np.random.default_rng(23)
+    for _ in range(20):
+        offset = np.concatenate([rng.uniform(-1.0, 1.0, 3) * platform.workspace_translation,
+                                 rng.uniform(-1.0, 1.0, 3) * platform.workspace_rotation])
+        position, rotation = reference.pose(offset)
+        np.testing.assert_allclose(kinematics.crank_angles(position, rotation),
+                                   reference.crank_angles(offset), atol=1e-12)
 
 
 # -- the runtime IMU measurement -------------------------------------------------------------

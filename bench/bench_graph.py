@@ -1,4 +1,12 @@
-"""The graph in real time: deadline misses, sample-to-torque latency, feedback on and off."""
+"""The graph in real time, both arrangements side by side: deadline misses, latency, CPU,
+and the heave error against G_D with the compensator on and off.
+
+Run: ``.venv/bin/python bench/bench_graph.py [--arrangements loop_host nodes] [--rates 1000]
+[--duration 30] [--profile seed_steps] [--json PATH]``. Each run is a ``platform_bringup``
+in real time with the reference publisher and the Rerun logger (writing an .rrd) running,
+the compensator on for one phase and switched off for the next; figures are the
+bringup's summary (README, "Real time").
+"""
 
 import argparse
 import json
@@ -10,77 +18,77 @@ import tempfile
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _run(rate, duration, executor, design, domain_id, out):
-    summary = out / f'graph_{rate:g}hz_{executor}.json'
-    feedback = 'both' if design is None or design.is_file() else 'none'
-    if feedback == 'none':
-        print(f'no design for {rate:g} Hz ({design}): dynamic control only', flush=True)
-        design = None
-    command = [sys.executable, '-m', 'platform_graph.bringup', '--mode', 'realtime',
-               '--profile', 'seed_steps', '--duration', str(duration), '--feedback', feedback,
-               '--rate-hz', str(rate), '--executor', executor, '--domain-id', str(domain_id),
-               '--summary-json', str(summary), '--log-dir', str(out / f'logs_{rate:g}hz')]
+def run(arrangement, rate, duration, profile, domain_id, out, design=None):
+    """One bringup; its summary (dict), or None if it failed."""
+    tag = f'{arrangement}_{rate:g}hz'
+    summary = out / f'{tag}.json'
+    feedback = 'both' if rate == 1000.0 or design else 'none'
+    command = [sys.executable, '-m', 'platform_graph.bringup', '--arrangement', arrangement,
+               '--mode', 'realtime', '--profile', profile, '--duration', str(duration),
+               '--feedback', feedback, '--rate-hz', str(rate), '--domain-id', str(domain_id),
+               '--rrd', str(out / f'{tag}.rrd'), '--summary-json', str(summary),
+               '--log-dir', str(out / f'logs_{tag}')]
     if design:
         command += ['--design-file', str(design)]
     process = subprocess.run(command, cwd=REPO, capture_output=True, text=True,
                              timeout=4 * duration + 300)
     if process.returncode != 0:
-        print(process.stdout + process.stderr, file=sys.stderr)
+        print(f'{tag} failed:\n{process.stdout}{process.stderr}', file=sys.stderr)
         return None
     return json.loads(summary.read_text())
 
 
-def _design_for(rate, out):
-    """The committed design is for 1 kHz; another rate gets its own (hinf_design --rate-hz)."""
-    if rate == 1000.0:
-        return None
-    path = out / f'design_{rate:g}hz.yaml'
-    if not path.is_file() and not (out / f'hinf_design_{rate:g}hz').is_dir():
-        print(f'making a {rate:g} Hz design with hinf_design (a few minutes) ...', flush=True)
-        subprocess.run([sys.executable, '-m', 'platform_apps.hinf_design', '--rate-hz', str(rate),
-                        '--config', str(path), '--out', str(out / f'hinf_design_{rate:g}hz'),
-                        '--no-plots', '--quiet'], cwd=REPO, check=False, timeout=3600)
-    return path
+def table(rows):
+    """The README's table of the runs."""
+    lines = ['| arrangement | rate [Hz] | missed | latency p50 / p99 / max [ms] | '
+             'heave RMS on / off [m/s^2] | ratio | CPU [cores] |',
+             '|' + ' --- |' * 7]
+    for row in rows:
+        latency = row['latency_ms']
+        lines.append('| ' + ' | '.join([
+            row['arrangement'], f"{row['rate_hz']:g}",
+            f"{row['deadline_miss_fraction'] * 100:.2f} %",
+            f"{latency['p50']:.2f} / {latency['p99']:.2f} / {latency['max']:.2f}",
+            f"{row.get('rms_error_feedback', float('nan')):.3f} / "
+            f"{row.get('rms_error_off', float('nan')):.3f}",
+            f"{row.get('rms_ratio', float('nan')):.1f}x",
+            f"{row['cpu_cores_total']:.2f}"]) + ' |')
+    for row in rows:
+        lines.append(f"{row['arrangement']} {row['rate_hz']:g} Hz, CPU per process: " + ', '.join(
+            f'{name} {value:.2f}' for name, value in row['cpu_cores'].items()))
+        hops = row.get('hops_ms', {})
+        lines.append('  from the sample stamp, p50 / p99 [ms]: ' + ', '.join(
+            f"{name.replace('_', ' ')} {value['p50']:.2f} / {value['p99']:.2f}"
+            for name, value in hops.items()))
+    return '\n'.join(lines)
 
 
 def main(argv=None):
-    """Run the graph at each rate and print one table."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument('--rates', type=float, nargs='+', default=[500.0, 1000.0])
-    parser.add_argument('--duration', type=float, default=60.0, help='s per phase')
-    parser.add_argument('--executor', default='auto')
+    """Run each arrangement at each rate and print one table."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--arrangements', nargs='+', default=['loop_host', 'nodes'],
+                        choices=('loop_host', 'nodes'))
+    parser.add_argument('--rates', type=float, nargs='+', default=[1000.0])
+    parser.add_argument('--duration', type=float, default=30.0, help='s per phase')
+    parser.add_argument('--profile', default='seed_steps')
+    parser.add_argument('--design-file', type=Path, default=None,
+                        help='a design for a rate other than 1 kHz (else: no feedback there)')
     parser.add_argument('--domain-id', type=int, default=44)
     parser.add_argument('--out', type=Path, default=None,
-                        help='folder for summaries, logs and designs (default: a temporary one)')
+                        help='folder for summaries, recordings and logs (default: temporary)')
     parser.add_argument('--json', type=Path, default=None, help='write all summaries here')
     arguments = parser.parse_args(argv)
     out = arguments.out or Path(tempfile.mkdtemp(prefix='bench_graph_'))
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for rate in arguments.rates:
-        result = _run(rate, arguments.duration, arguments.executor, _design_for(rate, out),
-                      arguments.domain_id, out)
-        if result is not None:
-            rows.append(result)
-    header = ('| rate [Hz] | missed | latency p50 / p99 [ms] | to controller p50 / p99 | '
-              'cycle p50 / p99 | to driver p50 / p99 | RMS on / off [m/s^2] | ratio | CPU '
-              '[cores] |')
-    print(header)
-    print('|' + ' --- |' * 9)
-    for row in rows:
-        hops = row['hops_ms']
-        cells = [f"{row['rate_hz']:g}", f"{row['deadline_miss_fraction'] * 100:.2f} %",
-                 f"{row['latency_ms']['p50']:.2f} / {row['latency_ms']['p99']:.2f}"]
-        cells += [f"{hops[key]['p50']:.2f} / {hops[key]['p99']:.2f}"
-                  for key in ('sample_to_controller', 'controller_cycle', 'sample_to_driver')]
-        cells += [f"{row.get('rms_error_feedback', float('nan')):.3f} / "
-                  f"{row['rms_error_off']:.3f}",
-                  f"{row.get('rms_ratio', float('nan')):.1f}x",
-                  f"{sum(row['cpu_cores'].values()):.2f}"]
-        print('| ' + ' | '.join(cells) + ' |')
-    for row in rows:
-        print(f"{row['rate_hz']:g} Hz CPU per node: " + ', '.join(
-            f'{name} {value:.2f}' for name, value in row['cpu_cores'].items()))
+        for arrangement in arguments.arrangements:
+            result = run(arrangement, rate, arguments.duration, arguments.profile,
+                         arguments.domain_id, out,
+                         arguments.design_file if rate != 1000.0 else None)
+            if result is not None:
+                rows.append(result)
+    print(table(rows))
     if arguments.json:
         arguments.json.write_text(json.dumps(rows, indent=2) + '\n')
     return 0 if rows else 1

@@ -465,7 +465,9 @@ def run(arguments):
                 'controller_cycle': _percentiles(controller, 'execution_ms'),
                 'sample_to_driver': _percentiles(monitor.diagnostic('motor_driver: drive'),
                                                  'command_latency_ms'),
-                'sample_to_applied': _percentiles(simulator, 'latency_ms')},
+                'sample_to_applied': _percentiles(simulator, 'latency_ms'),
+                **({'reference_to_torque': _percentiles(simulator, 'reference_to_torque_ms')}
+                   if loop_host else {})},
             'rms_error_feedback': errors.get('on', float('nan')),
             'rms_error_off': errors.get('off', float('nan')),
             'cpu_cores': cpu, 'cpu_cores_total': sum(cpu.values()),

@@ -46,6 +46,7 @@ RECORD_FIELDS = (
     ('true_valid', 1), ('true_position', 3), ('true_rotation', 9), ('true_twist', 6),
     ('wake_late', 1),
     ('execution', 1), ('latency', 1), ('skipped', 1), ('reference_age', 1),
+    ('reference_stamp', 1),
     ('hardware_fault', 1))
 RECORD_SLICES = {}
 _offset = 0

@@ -112,6 +112,7 @@ class ControlLoop:
         self.shutting_down = False
         self.now_ns = now_ns            # the steady clock; a test may give a virtual one
         self.time_s = 0.0               # the hardware time of the last period [s]
+        self.reference_stamp = 0
 
     # -- inputs from the ROS side ------------------------------------------------------------
 
@@ -120,6 +121,7 @@ class ControlLoop:
         origin = int(self.exchange.header[ex.H_ORIGIN_NS])
         count, stamp_ns, values = self.exchange.read_reference(
             origin + int(round(time_s * 1e9)))
+        self.reference_stamp = stamp_ns
         if count == 0:
             return self.initial, np.nan
         age = time_s - (stamp_ns - origin) * 1e-9
@@ -245,6 +247,7 @@ class ControlLoop:
         record[s['brake']] = result.brake
         record[s['drive_state']] = _DRIVE_CODES[result.state]
         record[s['reference_age']] = age
+        record[s['reference_stamp']] = self.reference_stamp % (1 << 52)  # exact in a float
         record[s['hardware_fault']] = bool(reading.fault)
         if output is not None:
             self.rotation = output.rotation

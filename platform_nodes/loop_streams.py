@@ -45,7 +45,8 @@ class StreamPublisher:
         self.clock_wall = 0.0
         self.brake = None
         self.windows = {name: SampleWindow(20000) for name in
-                        ('execution', 'latency', 'wake_late', 'interval')}
+                        ('execution', 'latency', 'wake_late', 'interval', 'reference_to_torque')}
+        self.reference_sample = None
         self.last_period = None
         self.next_diagnostics = 0.0
         self.records_since_diagnostics = 0
@@ -108,6 +109,13 @@ class StreamPublisher:
             windows['interval'].add((index - self.last_period) * host.period)
         self.last_period = index
         self.records_since_diagnostics += 1
+        age = float(record[s['reference_age']][0])
+        sample = float(record[s['reference_stamp']][0])
+        if np.isfinite(age) and sample != self.reference_sample:
+            # The first period on a new reference sample: from the sample's stamp (a
+            # telemetry datagram's arrival, for a live source) to the torque it changes.
+            windows['reference_to_torque'].add(age + float(record[s['latency']][0]))
+        self.reference_sample = sample
         frame = interface.BASE_FRAME
         fresh = bool(record[s['imu_fresh']][0])
         # Before the first reference sample the loop holds the start pose: nothing to record.
@@ -166,6 +174,7 @@ class StreamPublisher:
         execution = self.windows['execution'].summary(1e3)
         latency = self.windows['latency'].summary(1e3)
         wake = self.windows['wake_late'].summary(1e3)
+        reference = self.windows['reference_to_torque'].summary(1e3)
         interval = self.windows['interval'].percentile(50)
         rate = 1.0 / interval if interval and np.isfinite(interval) else float('nan')
         host = self.host
@@ -180,6 +189,9 @@ class StreamPublisher:
             'latency_ms_max': latency['max'],
             'wake_late_ms_p50': wake['p50'], 'wake_late_ms_p99': wake['p99'],
             'wake_late_ms_max': wake['max'],
+            'reference_to_torque_ms_p50': reference['p50'],
+            'reference_to_torque_ms_p99': reference['p99'],
+            'reference_to_torque_ms_max': reference['max'],
             'records_lost': self.lost, 'bridge_lost': bool(status['bridge_lost']),
             'reference_samples': int(status['reference_samples']),
             'late_references': int(status['late_references']),

@@ -20,7 +20,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
-import pinocchio as pin
+import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
@@ -213,8 +213,8 @@ class LoopHost:
                                                            interface.DIAGNOSTICS, 10)
         subscriber = self.feedback if self.with_feedback else self.control
         subscribe = self.rejections.subscribe
-        subscribe(PoseStamped, interface.REFERENCE_POSE, self._part(
-            0, lambda message: conversions.pose_arrays(message)), interface.CONTROL_QOS)
+        subscribe(PoseStamped, interface.REFERENCE_POSE, self._part(0, _pose_and_quaternion),
+                  interface.CONTROL_QOS)
         subscribe(TwistStamped, interface.REFERENCE_TWIST, self._part(
             1, conversions.twist_vector), interface.CONTROL_QOS)
         subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._part(
@@ -230,14 +230,12 @@ class LoopHost:
             parts[which] = value
             if all(part is not None for part in parts):
                 del self.pending_references[stamp]
-                (position, rotation), twist, acceleration = parts
+                (position, quaternion), twist, acceleration = parts
                 newest = self.exchange.newest_reference_stamp()
                 if newest is not None and stamp <= newest:
                     raise conversions.MessageRejected('reference stamp not newer than the '
                                                       'last sample')
-                self.exchange.write_reference(stamp, position,
-                                              pin.Quaternion(rotation).coeffs(), twist,
-                                              acceleration)
+                self.exchange.write_reference(stamp, position, quaternion, twist, acceleration)
                 for old in [key for key in self.pending_references if key < stamp]:
                     del self.pending_references[old]
             elif len(self.pending_references) > 64:
@@ -336,6 +334,14 @@ class LoopHost:
             self.streams.stop()
         finally:
             self.exchange.close()
+
+
+def _pose_and_quaternion(message):
+    """``(position, unit quaternion x y z w)`` of a checked ``PoseStamped``."""
+    position, _ = conversions.pose_arrays(message)
+    orientation = message.pose.orientation
+    quaternion = np.array([orientation.x, orientation.y, orientation.z, orientation.w])
+    return position, quaternion / np.linalg.norm(quaternion)
 
 
 def _die_with_parent():

@@ -20,10 +20,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 def run(arrangement, rate, duration, profile, domain_id, out, design=None):
     """One bringup; its summary (dict), or None if it failed."""
-    tag = f'{arrangement}_{rate:g}hz'
+    tag = f"{arrangement.replace(':', '_')}_{rate:g}hz"
     summary = out / f'{tag}.json'
     feedback = 'both' if rate == 1000.0 or design else 'none'
-    command = [sys.executable, '-m', 'platform_graph.bringup', '--arrangement', arrangement,
+    base, _, loop_process = arrangement.partition(':')
+    command = [sys.executable, '-m', 'platform_graph.bringup', '--arrangement', base,
+               *(['--loop-process', loop_process] if loop_process else []),
                '--mode', 'realtime', '--profile', profile, '--duration', str(duration),
                '--feedback', feedback, '--rate-hz', str(rate), '--domain-id', str(domain_id),
                '--rrd', str(out / f'{tag}.rrd'), '--summary-json', str(summary),
@@ -46,7 +48,9 @@ def table(rows):
     for row in rows:
         latency = row['latency_ms']
         lines.append('| ' + ' | '.join([
-            row['arrangement'], f"{row['rate_hz']:g}",
+            row['arrangement'] + ('' if row.get('loop_process', 'process') == 'process'
+                                  or row['arrangement'] == 'nodes' else ' (thread)'),
+            f"{row['rate_hz']:g}",
             f"{row['deadline_miss_fraction'] * 100:.2f} %",
             f"{latency['p50']:.2f} / {latency['p99']:.2f} / {latency['max']:.2f}",
             f"{row.get('rms_error_feedback', float('nan')):.3f} / "
@@ -67,7 +71,10 @@ def main(argv=None):
     """Run each arrangement at each rate and print one table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--arrangements', nargs='+', default=['loop_host', 'nodes'],
-                        choices=('loop_host', 'nodes'))
+                        choices=('loop_host', 'loop_host:thread', 'nodes'),
+                        help='loop_host: the loop in a process of its own (default); '
+                        'loop_host:thread: in a thread beside the executor; nodes: one process '
+                        'per node')
     parser.add_argument('--rates', type=float, nargs='+', default=[1000.0])
     parser.add_argument('--duration', type=float, default=30.0, help='s per phase')
     parser.add_argument('--profile', default='seed_steps')

@@ -447,7 +447,7 @@ def run(arguments):
                                        else 'platform_simulator: loop')
         controller = monitor.diagnostic('dynamics_control: loop')
         result = {
-            'arrangement': arguments.arrangement,
+            'arrangement': arguments.arrangement, 'loop_process': arguments.loop_process,
             'mode': arguments.mode, 'rate_hz': arguments.rate_hz,
             'duration_s': arguments.duration, 'profile': arguments.profile,
             'wall_time_s': wall,

@@ -7,7 +7,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-import pinocchio as pin
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -16,11 +15,11 @@ from parallel_platform.control import DesiredState
 from parallel_platform.control_config import load_dynamic_control_config
 from parallel_platform.guards import (ForwardKinematicsHold, is_from_future, is_stale,
                                       load_guard_config, WorkspaceGuard)
-from parallel_platform.kinematics import KinematicsError
 from parallel_platform.leg_executors import build_dynamic_controller, LEG_EXECUTORS
 from parallel_platform.loop_statistics import LoopStatistics
 from parallel_platform.model import load_platform
 from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
+from platform_loop.stages import ControlStage
 from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, ERROR,
                                     OK, ParameterError, ParameterSpec,
@@ -92,8 +91,10 @@ class DynamicsControlNode(Node):
             self.initial_position)
         guard_config = load_guard_config(values['guards_file'] or config_dir / 'guards.yaml')
         self.guard_config = guard_config
-        self.guard = WorkspaceGuard(self.platform, guard_config)
-        self.kinematics_hold = ForwardKinematicsHold(guard_config.forward_kinematics_hold_cycles)
+        self.stage = ControlStage(
+            self.controller, WorkspaceGuard(self.platform, guard_config),
+            ForwardKinematicsHold(guard_config.forward_kinematics_hold_cycles), self.platform,
+            self.initial_position)
         self.follow_feedback = values['acceleration_source'] == 'feedback'
         self.names = interface.ACTUATOR_JOINT_NAMES
         self.rejections = Rejections(self)
@@ -104,15 +105,8 @@ class DynamicsControlNode(Node):
         self.reference_twist = StampedBuffer(64)
         self.reference_accel = StampedBuffer(64)
         self.last_cycle_stamp = None
-        self.started = False
         self.late_inputs = 0
-        self.kinematics_failures = 0
-        self.rejected_references = 0
-        self.clipped_references = 0
         self.stale_joint_states = 0
-        self.last_output = None
-        self.last_desired = None
-        self.last_error = ''
 
         self.torque_publisher = self.create_publisher(JointState, interface.TORQUE_COMMAND,
                                                       interface.CONTROL_QOS)
@@ -203,65 +197,20 @@ class DynamicsControlNode(Node):
         (position, rotation), twist, acceleration = value
         return DesiredState(position, rotation, twist, acceleration)
 
-    def _well_inside(self, desired):
-        """A cheap test that spares the full guard (inverse kinematics, cond(S)) on most cycles.
-
-        Within 80 % of the design workspace box every check of `WorkspaceGuard` holds
-        (`test_kinematics` checks the whole box: cranks within 72 deg, cond(S) at most
-        9.0, against the guard's 74 deg and 20), so only references near or beyond its
-        edge, or not finite, go through the full clip (about 0.2-0.4 ms).
-        """
-        offset = desired.position - self.platform.home_position
-        if not (np.all(np.isfinite(offset)) and np.all(np.isfinite(desired.twist))
-                and np.all(np.isfinite(desired.acceleration))):
-            return False
-        if np.max(np.abs(offset)) > 0.8 * self.platform.workspace_translation:
-            return False
-        rotation = desired.rotation
-        if not np.all(np.isfinite(rotation)):
-            return False
-        return bool(np.max(np.abs(pin.rpy.matrixToRpy(rotation)))
-                    <= 0.8 * self.platform.workspace_rotation)
-
     def _cycle(self, stamp, angles, value, on_time):
         tic = time.perf_counter()
         self.last_cycle_stamp = stamp
         if not on_time:
             self.late_inputs += 1
-        if not self.started:
-            self.controller.reset(angles, self.initial_position, np.eye(3))
-            self.started = True
-        desired = self._desired(value)
-        if self._well_inside(desired):
-            guarded_desired, clipped, reason = desired, False, ''
-        else:
-            guarded_desired, clipped, reason = self.guard.clip_reference(desired)
-        if guarded_desired is None:
-            # Not a pose at all: hold the last good reference at rest.
-            self.rejected_references += 1
-            held = self.last_desired or DesiredState(self.initial_position, np.eye(3))
-            guarded_desired = DesiredState(held.position, held.rotation)
-        elif clipped:
-            self.clipped_references += 1
-        if clipped:
-            self.last_error = f'reference clipped to the workspace: {reason}'
-            self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
-        else:
-            self.last_desired = guarded_desired
-        try:
-            output = self.controller.update(angles, guarded_desired)
-        except KinematicsError as error:
-            decision = self.kinematics_hold.update(False, error=str(error))
-            self.kinematics_failures += 1
-            self.last_error = decision.reason
-            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
-            if decision.request_stop or self.last_output is None:
-                # No torque: the motor driver's watchdog stops the platform.
-                return
-            output = self.last_output
-        else:
-            self.kinematics_hold.update(True, output)
-            self.last_output = output
+        stage = self.stage
+        counts = dict(stage.counters)
+        output, _ = stage.step(angles, self._desired(value))
+        if stage.counters['clipped_references'] > counts['clipped_references']:
+            self.get_logger().warning(stage.last_error, throttle_duration_sec=1.0)
+        if stage.counters['kinematics_failures'] > counts['kinematics_failures']:
+            self.get_logger().error(stage.last_error, throttle_duration_sec=1.0)
+        if output is None:
+            return          # no torque: the motor driver's watchdog stops the platform
         self.torque_publisher.publish(conversions.joint_state_msg(
             stamp, self.names, effort=output.actuator_torques))
         self.state_publisher.publish(conversions.odometry_msg(
@@ -272,19 +221,17 @@ class DynamicsControlNode(Node):
 
     def _publish_diagnostics(self):
         values = self.statistics.values()
+        counters = self.stage.counters
         values.update({'executor': self.executor_name, 'late_inputs': self.late_inputs,
-                       'kinematics_failures': self.kinematics_failures,
-                       'rejected_references': self.rejected_references,
-                       'clipped_references': self.clipped_references,
-                       'stale_joint_states': self.stale_joint_states,
+                       **counters, 'stale_joint_states': self.stale_joint_states,
                        'rejected_messages': self.rejections.total()})
         status = getattr(self.controller.inverse_dynamics.executor, 'status', None)
         if status is not None:
             values.update({f'executor_{key}': value for key, value in status().items()})
-        level = ERROR if self.kinematics_failures else (
-            WARN if self.rejected_references or self.clipped_references
+        level = ERROR if counters['kinematics_failures'] else (
+            WARN if counters['rejected_references'] or counters['clipped_references']
             or self.statistics.miss_fraction > 0.005 else OK)
-        message = self.last_error or 'running'
+        message = self.stage.last_error or 'running'
         stamp = self.get_clock().now().nanoseconds
         self.diagnostics_publisher.publish(diagnostic_array(
             stamp, [('dynamics_control: loop', level, message, values)]))

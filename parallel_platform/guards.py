@@ -1,6 +1,7 @@
 """Controller-side guards: workspace clipping, singularity refusal, FK hold, stamps, hygiene."""
 
 from dataclasses import dataclass, replace
+import itertools
 import math
 
 import numpy as np
@@ -250,6 +251,7 @@ class WorkspaceGuard:
         lower, upper = platform.actuator.angle_limits
         margin = self.config.joint_limit_margin
         self.angle_limits = (lower + margin, upper - margin)
+        self._fast_box_accepted = None      # decided on the first `well_inside`
 
     def condition_number(self, position, rotation, angles=None):
         """cond(S) at a pose (rad per m and rad per rad mixed, as S is) [-]."""
@@ -356,6 +358,51 @@ class WorkspaceGuard:
         clipped_position, clipped_rotation = along(inside)
         return ClipResult(clipped_position, clipped_rotation, True, inside,
                           f'clipped to {100.0 * inside:.1f} % of the way from home: {reason}')
+
+    #: Fraction of the design workspace box inside which `well_inside` spares the full check.
+    FAST_BOX_FRACTION = 0.8
+
+    def well_inside(self, reference):
+        """True if a reference is inside the fast box, where this guard is known to accept it.
+
+        A cheap test that spares the full check (inverse kinematics, cond(S)) on most
+        cycles: finite, within ``FAST_BOX_FRACTION`` of the design workspace box on every
+        axis. Whether this guard accepts that whole box is checked once, on first use, at
+        the box's 3^6 corners, edge and face centres with this guard's own settings: a
+        joint-limit margin or a condition bound stricter than the box meets (cranks up to
+        55 deg there, cond(S) up to 6.3) turns the shortcut off, so a reference always
+        goes through :meth:`clip_reference`.
+
+        Parameters
+        ----------
+        reference : parallel_platform.control.DesiredState
+        """
+        if self._fast_box_accepted is None:
+            self._fast_box_accepted = self._accepts_fast_box()
+        if not self._fast_box_accepted:
+            return False
+        offset = np.asarray(reference.position, dtype=float) - self.platform.home_position
+        rotation = np.asarray(reference.rotation, dtype=float)
+        if not (np.all(np.isfinite(offset)) and np.all(np.isfinite(rotation))
+                and np.all(np.isfinite(reference.twist))
+                and np.all(np.isfinite(reference.acceleration))):
+            return False
+        if np.max(np.abs(offset)) > self.FAST_BOX_FRACTION * self.platform.workspace_translation:
+            return False
+        if np.max(np.abs(rotation @ rotation.T - np.eye(3))) > 1e-6:
+            return False
+        return bool(np.max(np.abs(pin.rpy.matrixToRpy(rotation)))
+                    <= self.FAST_BOX_FRACTION * self.platform.workspace_rotation)
+
+    def _accepts_fast_box(self):
+        platform, fraction = self.platform, self.FAST_BOX_FRACTION
+        for signs in itertools.product((-1.0, 0.0, 1.0), repeat=6):
+            offset = fraction * np.array(signs)
+            position = platform.home_position + offset[:3] * platform.workspace_translation
+            rotation = pin.rpy.rpyToMatrix(*(offset[3:] * platform.workspace_rotation))
+            if not self.check(position, rotation)[0]:
+                return False
+        return True
 
     def clip_reference(self, reference):
         """:meth:`clip` for a :class:`parallel_platform.control.DesiredState`.

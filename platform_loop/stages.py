@@ -6,7 +6,6 @@ memory; the drive stage is `parallel_platform.drive.MotorDrive` itself.
 """
 
 import numpy as np
-import pinocchio as pin
 
 from parallel_platform.control import DesiredState
 from parallel_platform.kinematics import KinematicsError
@@ -145,29 +144,9 @@ class ControlStage:
                          'clipped_references': 0}
         self.last_error = ''
 
-    def well_inside(self, desired):
-        """A cheap test that spares the full guard (inverse kinematics, cond(S)) on most cycles.
-
-        Within 80 % of the design workspace box every check of `WorkspaceGuard` holds
-        (`test_kinematics` checks the whole box: cranks within 72 deg, cond(S) at most
-        9.0, against the guard's 74 deg and 20), so only references near or beyond its
-        edge, or not finite, go through the full clip (about 0.2-0.4 ms).
-        """
-        offset = desired.position - self.platform.home_position
-        if not (np.all(np.isfinite(offset)) and np.all(np.isfinite(desired.twist))
-                and np.all(np.isfinite(desired.acceleration))):
-            return False
-        if np.max(np.abs(offset)) > 0.8 * self.platform.workspace_translation:
-            return False
-        rotation = desired.rotation
-        if not np.all(np.isfinite(rotation)):
-            return False
-        return bool(np.max(np.abs(pin.rpy.matrixToRpy(rotation)))
-                    <= 0.8 * self.platform.workspace_rotation)
-
     def guarded(self, desired):
         """``(reference, clipped, reason)``: the desired state inside the workspace."""
-        if self.well_inside(desired):
+        if self.guard.well_inside(desired):
             guarded, clipped, reason = desired, False, ''
         else:
             guarded, clipped, reason = self.guard.clip_reference(desired)

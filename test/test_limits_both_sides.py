@@ -179,3 +179,46 @@ def test_the_controller_refuses_a_reference_beyond_each_face(platform, axis, sig
     offset[axis] = sign * 1.02 * platform.workspace_translation
     with pytest.raises(ReferenceRejected, match='outside the workspace'):
         check_reference(platform, DesiredState(platform.home_position + offset, np.eye(3)))
+
+
+# -- the guard's fast box --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('axis, sign', list(itertools.product(range(6), (1.0, -1.0))))
+def test_the_fast_box_ends_at_each_face(platform, axis, sign):
+    """The shortcut past the full check holds within 80 % of the box, on every axis and side."""
+    from parallel_platform.control import DesiredState
+    guard = WorkspaceGuard(platform, load_default_guard_config())
+    edge = platform.workspace_translation if axis < 3 else platform.workspace_rotation
+    for fraction, inside in ((0.79, True), (0.81, False)):
+        offset = np.zeros(6)
+        offset[axis] = fraction * sign * edge
+        reference = DesiredState(platform.home_position + offset[:3],
+                                 pin.rpy.rpyToMatrix(*offset[3:]))
+        assert guard.well_inside(reference) is inside
+
+
+def test_a_stricter_guard_is_honoured_inside_the_fast_box(platform):
+    """A 30 deg crank margin (limits +-50 deg) refuses poses the default fast box would pass:
+    a crank reaches 54 deg at 79 % of the upper corner. The loop's control stage (and the
+    controller node, through the same guard) must clip it, not wave it through."""
+    from parallel_platform.control import DesiredState
+    from parallel_platform.guards import ForwardKinematicsHold
+    from platform_loop.stages import ControlStage
+    signs = 0.79 * np.array(UPPER_CORNER)
+    position, rotation = _corner(platform, signs)
+    reference = DesiredState(position, rotation)
+    assert WorkspaceGuard(platform, load_default_guard_config()).well_inside(reference)
+    config = dataclasses.replace(load_default_guard_config(), joint_limit_margin=math.radians(30))
+    strict = WorkspaceGuard(platform, config)
+    assert not strict.check(position, rotation)[0]
+    assert not strict.well_inside(reference)
+    stage = ControlStage(None, strict, ForwardKinematicsHold(5), platform,
+                         platform.home_position)
+    guarded, clipped, reason = stage.guarded(reference)
+    assert clipped and 'crank angles' in reason
+    assert strict.check(guarded.position, guarded.rotation)[0]
+    # A condition bound stricter than the box meets turns the shortcut off too.
+    tight = WorkspaceGuard(platform, dataclasses.replace(load_default_guard_config(),
+                                                         max_condition_number=5.0))
+    assert not tight.well_inside(DesiredState(platform.home_position, np.eye(3)))

@@ -131,8 +131,10 @@ def loop_host_arguments(arguments):
         overrides['use_sim_time'] = True
     overrides.update({
         'loop_host:mode': arguments.mode, 'loop_host:arrangement': arguments.loop_process,
-        # Lockstep (tests): every stream at every period, as the one-process-per-node graph.
-        **({'loop_host:publish_rate_hz': arguments.rate_hz} if lockstep else {}),
+        # Lockstep (tests): the state streams at about 250 Hz (a divisor of the rate), the
+        # record streams at every period as always.
+        **({'loop_host:publish_rate_hz': arguments.rate_hz / max(1, round(
+            arguments.rate_hz / 250.0))} if lockstep else {}),
         'loop_host:rt_priority': (80 if arguments.rt_priority is None
                                   else arguments.rt_priority) if not lockstep else 0,
         'motor_driver:enable_on_start': lockstep,

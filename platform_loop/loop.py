@@ -206,8 +206,11 @@ class ControlLoop:
         drive, control, feedback = self.drive, self.control, self.feedback
         record, s = self.record, self.slices
         reading = self.hardware.read(time_s)
+        resets = drive.counters['resets']
         self.serve_requests(time_s)
-        if reading.fault and reading.fault != self.hardware_fault_seen:
+        # A reading taken before this period's reset does not latch its fault again.
+        if (reading.fault and reading.fault != self.hardware_fault_seen
+                and drive.counters['resets'] == resets):
             self.hardware_fault_seen = reading.fault
             drive.hardware_fault(time_s, reading.fault, f'{reading.fault} reported by the '
                                  'hardware (its own watchdog braked)')

@@ -23,6 +23,8 @@ from parallel_platform.control_config import load_dynamic_control_config
 from parallel_platform.drive import DriveState, load_drive_limits, MotorDrive
 from parallel_platform.guards import ForwardKinematicsHold, load_guard_config, WorkspaceGuard
 from parallel_platform.hardware import SimulatedHardware
+from parallel_platform.hardware.cia402 import build_cia402_hardware
+from parallel_platform.hardware.cia402_config import load_cia402_config
 from parallel_platform.leg_executors import build_dynamic_controller
 from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_platform
@@ -59,9 +61,15 @@ def build_loop(settings, exchange):
     simulator_config = load_simulator_config(_path(settings.get('simulator_file'),
                                                    'simulator.yaml'))
     limits = load_drive_limits(_path(settings.get('drive_file'), 'drive.yaml'), platform)
-    hardware = SimulatedHardware(platform, period, simulator_config, position=position,
-                                 command_timeout=float(settings.get('hardware_command_timeout_s',
-                                                                    0.01)))
+    command_timeout = float(settings.get('hardware_command_timeout_s', 0.01))
+    lockstep = settings.get('mode', 'realtime') == 'lockstep'
+    if settings.get('hardware', 'simulated') == 'cia402':
+        hardware = build_cia402_hardware(
+            load_cia402_config(_path(settings.get('cia402_file'), 'cia402.yaml')), platform,
+            period, simulator_config, position, command_timeout, limits.torque_limit, lockstep)
+    else:
+        hardware = SimulatedHardware(platform, period, simulator_config, position=position,
+                                     command_timeout=command_timeout)
     controller = build_dynamic_controller(platform, control_config,
                                           settings.get('executor', 'auto'))
     guard_config = load_guard_config(_path(settings.get('guards_file'), 'guards.yaml'))
@@ -70,6 +78,10 @@ def build_loop(settings, exchange):
                            platform, position)
     drive = MotorDrive(platform, limits, period)
     drive.deferred_maintenance = True
+    if hasattr(hardware, 'follow'):
+        hardware.follow(drive)          # the drives' state machine follows the supervisor
+    hardware.configure()
+    hardware.activate()
     feedback = None
     if settings.get('feedback', True):
         design = load_design(_path(settings.get('design_file'), 'acceleration_feedback.yaml'))
@@ -84,7 +96,6 @@ def build_loop(settings, exchange):
                                  settings.get('anchor_frequency', 0.5),
                                  settings.get('tare_time_s', 1.0),
                                  settings.get('tare_skip_s', 0.2))
-    lockstep = settings.get('mode', 'realtime') == 'lockstep'
     loop_settings = LoopSettings(
         period=period, lockstep=lockstep,
         reference_hold=settings.get('reference_hold_s', 0.05),
@@ -164,6 +175,8 @@ def run_in_thread(settings, exchange, stop_event):
     finally:
         header[ex.H_LOOP_STATE] = ex.LOOP_EXITED
         loop.control.controller.inverse_dynamics.close()
+        loop.hardware.deactivate()
+        loop.hardware.close()
 
 
 def main(argv=None):
@@ -207,6 +220,8 @@ def main(argv=None):
     finally:
         header[ex.H_LOOP_STATE] = ex.LOOP_EXITED
         loop.control.controller.inverse_dynamics.close()
+        loop.hardware.deactivate()
+        loop.hardware.close()
         orphaned = not shutdown.bridge_alive()
         exchange.close(unlink=orphaned)
     counts = loop.counts

@@ -30,6 +30,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-daqp-pip</exec_depend>
+  <exec_depend>python3-can</exec_depend>
+  <exec_depend>python3-canopen</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-flake8</test_depend>

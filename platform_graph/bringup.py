@@ -64,6 +64,10 @@ def parser():
     result.add_argument('--loop-process', choices=('process', 'thread'), default='process',
                         help='loop_host: the real-time loop in its own process (default) or '
                         'in a thread beside the executor')
+    result.add_argument('--hardware', choices=('simulated', 'cia402'), default='simulated',
+                        help='loop_host: the loop\'s hardware: the simulated platform, or CiA 402 '
+                        'drives over CANopen (config/cia402.yaml; simulated drives on a virtual '
+                        'bus by default; needs --rate-hz 250 or less)')
     result.add_argument('--mode', choices=('realtime', 'lockstep'), default='realtime',
                         help='realtime: wall clock, nobody waits (default); lockstep: the '
                         'simulator owns /clock and waits for each period\'s torque')
@@ -144,6 +148,8 @@ def loop_host_arguments(arguments):
         'acceleration_feedback:enabled': arguments.feedback != 'off'})
     if arguments.design_file:
         overrides['acceleration_feedback:design_file'] = arguments.design_file
+    if arguments.hardware != 'simulated':
+        overrides['loop_host:hardware'] = arguments.hardware
     result = ['--ros-args', '--params-file', str(default_config_dir() / 'nodes.yaml')]
     for key, value in overrides.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)

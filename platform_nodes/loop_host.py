@@ -51,8 +51,10 @@ PARAMETERS = (
                   'own that imports no rclpy (shared-memory hand-offs); thread: in a thread '
                   'of this process, beside the executor (shares its GIL)',
                   choices=('process', 'thread')),
-    ParameterSpec('hardware', 'simulated', 'the hardware interface behind read()/write()',
-                  choices=('simulated',)),
+    ParameterSpec('hardware', 'simulated', 'the hardware interface behind read()/write(): '
+                  'the simulated platform, or CiA 402 drives over CANopen (cia402_file)',
+                  choices=('simulated', 'cia402')),
+    ParameterSpec('cia402_file', '', 'CiA 402 bus and drives YAML; empty: config/cia402.yaml'),
     ParameterSpec('simulator_file', '', 'simulator YAML; empty: config/simulator.yaml'),
     ParameterSpec('publish_rate_hz', 100.0, 'rate of the state streams (joint states, IMU, '
                   'torques, state, accel command) [Hz]; a divisor of the control rate',
@@ -140,6 +142,7 @@ class LoopHost:
         self.executor_name = control_values['executor']
         self.settings = {
             'mode': values['mode'], 'rate_hz': rate, 'arrangement': values['arrangement'],
+            'hardware': values['hardware'], 'cia402_file': values['cia402_file'],
             'simulator_file': values['simulator_file'],
             'platform_file': control_values['platform_file'],
             'control_file': control_values['control_file'],

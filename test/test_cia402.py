@@ -24,8 +24,9 @@ from platform_loop.process import build_loop
 RATE = 250.0
 PERIOD = 1.0 / RATE
 NODES = (1, 2, 3, 4, 5, 6)
-#: The torque-rate limit of these runs [N m/s]: 200 N m a period, so that it binds.
-RATE_LIMIT = 5.0e4
+#: The torque-rate limit of these runs [N m/s]: 100 N m a period, below the 147 N m that
+#: holds each crank at rest, so that it binds.
+RATE_LIMIT = 2.5e4
 #: One per mille of the 12 N m rated motor torque through 32:1, at the crank [N m].
 QUANTUM = 12.0 * 32.0 / 1000.0
 
@@ -237,7 +238,8 @@ def _assert_braked_within_limits(rig, before, after, targets, fault):
     # What the drives received: inside the torque limit, and per period within the rate
     # limit plus one per mille (the bus carries whole per mille).
     assert np.max(np.abs(targets)) <= limits.torque_limit
-    assert np.max(np.abs(np.diff(targets, axis=0))) <= RATE_LIMIT * PERIOD + QUANTUM + 1e-9
+    steps = np.max(np.abs(np.diff(targets, axis=0)))
+    assert RATE_LIMIT * PERIOD - QUANTUM <= steps <= RATE_LIMIT * PERIOD + QUANTUM + 1e-9
     assert np.max(np.abs(np.diff([out.torques for out in outputs], axis=0))) \
         <= RATE_LIMIT * PERIOD + 1e-9
     # The supervisor braked at once: no lowering (the brake is on from the fault).

@@ -70,6 +70,7 @@ def test_package_xml():
 #: The rosdep key of every third-party module the installed code imports.
 ROSDEP_KEYS = {
     'ament_index_python': 'ament_index_python', 'builtin_interfaces': 'builtin_interfaces',
+    'can': 'python3-can', 'canopen': 'python3-canopen',
     'control': 'python3-control-pip', 'slycot': 'python3-slycot-pip',
     'daqp': 'python3-daqp-pip',
     'diagnostic_msgs': 'diagnostic_msgs', 'geometry_msgs': 'geometry_msgs',

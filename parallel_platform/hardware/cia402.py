@@ -172,7 +172,6 @@ class Cia402Hardware(HardwareInterface):
             self.bus_load = check_bus_rate(self.config, 1.0 / self.period)
         except ConfigError as error:
             raise HardwareError(str(error)) from None
-        config = self.config
         if self.simulation is not None:
             self.simulation.clock = lambda: self.sync_time
             self.simulation.connect()

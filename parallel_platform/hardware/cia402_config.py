@@ -136,9 +136,9 @@ def cia402_config_from_dict(document, source='<dict>'):
 
 
 def _build(document, source):
-    root = FieldReader(document, 'document')
-    root.reject_unknown({'cia402'})
-    reader = root.section('cia402')
+    if not isinstance(document, dict) or 'cia402' not in document:
+        raise ConfigError('cia402: missing (the file must hold a cia402 mapping)')
+    reader = FieldReader(document['cia402'], 'cia402')
     reader.reject_unknown({
         'interface', 'channel', 'bitrate', 'max_bus_load', 'simulated_drives', 'eds_file',
         'node_ids', 'counts_per_revolution', 'velocity_counts_per_revolution', 'gear_ratio',

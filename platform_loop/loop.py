@@ -310,6 +310,7 @@ def run_realtime(loop, stop, clock=now_ns, sleep=sleep_until):
     header[ex.H_ORIGIN_NS] = time.time_ns()
     origin = now_ns()
     header[ex.H_PERIOD_NS] = period_ns
+    loop.write_status()
     header[ex.H_LOOP_STATE] = ex.LOOP_RUNNING
     status_every = loop.settings.status_every
     counts = loop.counts
@@ -369,6 +370,7 @@ def run_lockstep(loop, stop):
     period_ns = loop.period_ns
     header[ex.H_ORIGIN_NS] = 0
     header[ex.H_PERIOD_NS] = period_ns
+    loop.write_status()
     header[ex.H_LOOP_STATE] = ex.LOOP_RUNNING
     settings = loop.settings
     status_every = settings.status_every

@@ -308,7 +308,6 @@ class LoopHost:
         state = int(header[ex.H_LOOP_STATE])
         if state != ex.LOOP_RUNNING:
             raise RuntimeError(f'the loop did not start (state {state}): see its output')
-        time.sleep(0.05)
         self.setup_text = self.exchange.read_status()[1][4]
         self.streams.start()
         self.host.get_logger().info(

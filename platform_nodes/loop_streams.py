@@ -72,7 +72,10 @@ class StreamPublisher:
             self.lost += lost
             self.seen = count
             header[ex.H_RING_READ] = count
-            for record in records:
+            for number, record in enumerate(records):
+                if number % 50 == 49:
+                    # A backlog must not read as a dead ROS side: beat while working it off.
+                    header[ex.H_HEARTBEAT_NS] = time.monotonic_ns()
                 self._publish_record(record)
             now = time.monotonic()
             if now >= self.next_diagnostics:

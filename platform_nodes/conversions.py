@@ -142,7 +142,9 @@ def twist_vector(message):
 
 def _set_pose(pose, position, rotation):
     pose.position.x, pose.position.y, pose.position.z = (float(value) for value in position)
-    x, y, z, w = pin.Quaternion(np.asarray(rotation, dtype=float)).coeffs()
+    # Column-major: eigenpy 3.13 leaks the row-major copy it makes for Quaternion(Matrix3),
+    # about 80 bytes a call (37 MiB in ten minutes of a 1 kHz pose stream).
+    x, y, z, w = pin.Quaternion(np.asfortranarray(rotation, dtype=float)).coeffs()
     pose.orientation.x, pose.orientation.y = float(x), float(y)
     pose.orientation.z, pose.orientation.w = float(z), float(w)
 

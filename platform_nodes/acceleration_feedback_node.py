@@ -22,7 +22,7 @@ from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array,
                                     OK, ParameterError, ParameterSpec, Rejections,
                                     run_node, sim_time_parameter, WARN)
-from platform_nodes.stamps import StampedBuffer, subscribe_references
+from platform_nodes.stamps import ReferenceStreams, StampedBuffer
 
 PARAMETERS = (
     ParameterSpec('rate_hz', control_rate_hz, 'control rate [Hz]; the design file must be '
@@ -94,9 +94,7 @@ class AccelerationFeedbackNode(Node):
         self.rejections = Rejections(self)
         self.imu_samples = StampedBuffer(64)
         self.states = StampedBuffer(64)
-        self.reference_pose = StampedBuffer(64)
-        self.reference_twist = StampedBuffer(64)
-        self.reference_accel = StampedBuffer(64)
+        self.references = ReferenceStreams(64)
         self.first_imu_stamp = None
         self.processed_imu_stamp = None
         self.tare_done = values['tare_time_s'] == 0.0
@@ -119,8 +117,7 @@ class AccelerationFeedbackNode(Node):
         subscribe = self.rejections.subscribe
         subscribe(Imu, interface.IMU, self._on_imu, interface.sensor_qos(self.lockstep))
         subscribe(Odometry, interface.STATE, self._on_state, interface.CONTROL_QOS)
-        subscribe_references(subscribe, self.reference_pose, self.reference_twist,
-                             self.reference_accel, self._advance)
+        self.references.subscribe(subscribe, self._advance)
         self.create_service(SetBool, '~/set_enabled', self._on_set_enabled)
         self.create_timer(1.0, self._publish_diagnostics)
         if not self.lockstep:
@@ -193,19 +190,12 @@ class AccelerationFeedbackNode(Node):
                 self.next_stamp = stamp + self.period_ns
 
     def _reference(self, stamp):
-        parts = (self.reference_pose, self.reference_twist, self.reference_accel)
-        if self.lockstep:
-            values = [buffer.get(stamp) for buffer in parts]
-            if any(value is None for value in values) and all(
-                    (buffer.newest_stamp() or -1) > stamp for buffer in parts):
-                # This period's sample was rejected (a newer one is in): the last good one.
-                values = [buffer.at_or_before(stamp) for buffer in parts]
-                self.held_references += 1
-        else:
-            values = [buffer.at_or_before(stamp) for buffer in parts]
-            values = [value if value is not None or buffer.latest() is None
-                      else buffer.latest()[1] for value, buffer in zip(values, parts)]
-        return None if any(value is None for value in values) else values
+        # The reference between its samples (lockstep: once they cover the stamp).
+        reference = self.references.at(stamp, self.lockstep)
+        self.held_references = self.references.held
+        if reference is None:
+            return None
+        return (reference.position, reference.rotation), reference.twist, reference.acceleration
 
     def _advance(self):
         self._process_imu()

@@ -18,8 +18,11 @@ from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnos
                                     run_node, sim_time_parameter, WARN)
 
 PARAMETERS = (
-    ParameterSpec('rate_hz', control_rate_hz, 'reference samples per second, the control '
-                  'rate [Hz]', bounds=(1.0, 2000.0)),
+    ParameterSpec('rate_hz', control_rate_hz, 'the control rate [Hz]: the consumers\' period, '
+                  'which lockstep samples run ahead of', bounds=(1.0, 2000.0)),
+    ParameterSpec('reference_rate_hz', 250.0, 'reference samples per second, and the '
+                  'washout\'s step (telemetry is read at each sample); must divide rate_hz '
+                  'into whole periods [Hz]', bounds=(1.0, 2000.0)),
     ParameterSpec('source', 'profile', 'where the references come from: profile (built-in), '
                   'scenario (file through the washout), udp (game telemetry through the '
                   'washout), vehicle_imu (sensor_msgs/Imu topic through the washout)',
@@ -68,14 +71,28 @@ _SETTINGS = tuple(SourceSettings.__dataclass_fields__)
 class DrivingSimulatorNode(Node):
     """Publishes mutually consistent pose, twist and acceleration references.
 
-    All three carry the same stamp, a multiple of the control period. In
-    lockstep each ``/clock`` tick ``t_k`` publishes every sample up to
-    ``t_k+1``, one period ahead, so that the consumers never wait for it; in
-    real time a wall-clock timer publishes the sample of the current instant.
-    Either way the source (``parallel_platform.driving.sources``) is asked
-    exactly once per published sample, in order, so a washout steps once per
-    period. ``/diagnostics`` carries ``driving_simulator: source`` at 1 Hz:
-    the source, packets accepted and dropped, whether the stream is live.
+    The three carry the same stamp, a point of the node's sample grid (every
+    ``1 / reference_rate_hz`` from its time origin), and the consumers carry a
+    sample on to their own stamps with
+    `parallel_platform.reference_sampling.reference_at`, the law by which the
+    source integrates its acceleration, so a source that holds its
+    acceleration over a grid period reaches them exactly. The source
+    (``parallel_platform.driving.sources``) is asked once per grid point, in
+    order: a washout steps by elapsed time, catching up on every grid point a
+    late wake-up missed, so that an overloaded node never runs slower than the
+    clock.
+
+    In lockstep each ``/clock`` tick ``t_k`` publishes every grid sample up to
+    the first one at or after ``t_k + 1 / rate_hz``, so that the consumers'
+    next stamp is always covered (`platform_nodes.stamps.ReferenceStreams`).
+    In real time the node sleeps to each grid point on the wall clock and
+    publishes the newest sample. Telemetry (``udp``, ``vehicle_imu``) is read
+    at each grid point and published on the grid too, not as it arrives: the
+    washout goes on stepping between datagrams, and a sample held until the
+    next datagram would let the consumers' held acceleration part from the
+    washout's (their integrated twist would drift from the reference's).
+    ``/diagnostics`` carries ``driving_simulator: source`` at 1 Hz: the source,
+    packets accepted and dropped, whether the stream is live, samples published.
     """
 
     def __init__(self):
@@ -85,8 +102,15 @@ class DrivingSimulatorNode(Node):
         self.lockstep = sim_time_parameter(self)
         config_dir = default_config_dir()
         platform = load_platform(values['platform_file'] or config_dir / 'platform.yaml')
-        rate = values['rate_hz']
+        rate = values['reference_rate_hz']
+        steps = values['rate_hz'] / rate
+        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            raise ParameterError(
+                f"parameter 'reference_rate_hz': {rate:g} Hz does not divide the control rate "
+                f"{values['rate_hz']:g} Hz into whole periods (allowed: "
+                f"{values['rate_hz']:g} / n Hz for a whole n)")
         self.period_ns = int(round(1e9 / rate))
+        self.control_period_ns = int(round(1e9 / values['rate_hz']))
         settings = SourceSettings(**{name: values[name] for name in _SETTINGS})
         try:
             self.source = make_source(settings, platform, rate)
@@ -96,7 +120,8 @@ class DrivingSimulatorNode(Node):
                                  f'(allowed: {spec.allowed()})') from error
         self.start_ns = int(round(values['start_time_s'] * 1e9))
         self.origin_ns = None
-        self.next_stamp = 0
+        self.next_stamp = None
+        self.published = 0
         self.rejections = Rejections(self)
         qos = interface.CONTROL_QOS
         self.pose_publisher = self.create_publisher(PoseStamped, interface.REFERENCE_POSE, qos)
@@ -112,8 +137,6 @@ class DrivingSimulatorNode(Node):
                                      interface.SENSOR_QOS)
         if self.lockstep:
             self.create_subscription(Clock, '/clock', self._on_clock, 10)
-        else:
-            self.create_timer(1.0 / rate, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         what = {'profile': f'profile {values["profile"]}',
                 'scenario': f'scenario {values["scenario"]}',
@@ -123,34 +146,64 @@ class DrivingSimulatorNode(Node):
                 'vehicle_imu': f'vehicle IMU on {values["vehicle_imu_topic"]}'}[values['source']]
         if values['source'] != 'profile':
             what += f' through the {values["cueing_preset"]} washout'
-        self.get_logger().info(f'{what} at {rate:g} Hz from t = {values["start_time_s"]:g} s')
+        self.get_logger().info(f'{what} on a {rate:g} Hz grid from t = '
+                               f'{values["start_time_s"]:g} s')
 
     def source_time(self, stamp):
         """Seconds of the source's time line at ``stamp`` [ns] (negative before its start)."""
         return (stamp - (self.origin_ns or 0) - self.start_ns) * 1e-9
 
-    def publish(self, stamp):
-        """Ask the source for the sample of ``stamp`` [ns] (once) and publish its references."""
-        desired = self.source.reference(self.source_time(stamp))
+    def publish(self, stamp, desired):
+        """Publish the references of ``desired`` under ``stamp`` [ns]."""
         frame = interface.BASE_FRAME
         self.pose_publisher.publish(conversions.pose_msg(stamp, frame, desired.position,
                                                          desired.rotation))
         self.twist_publisher.publish(conversions.twist_msg(stamp, frame, desired.twist))
         self.accel_publisher.publish(conversions.accel_msg(stamp, frame, desired.acceleration))
+        self.published += 1
+
+    def advance(self, until, publish_every):
+        """Ask the source for every grid point up to ``until`` [ns]; publish the newest.
+
+        Parameters
+        ----------
+        until : int
+            Grid points at or before it are due [ns].
+        publish_every : bool
+            Publish every due sample (lockstep) rather than the newest only (real time:
+            the points a late wake-up missed step the source but are past).
+        """
+        newest = None
+        while self.next_stamp <= until:
+            stamp = self.next_stamp
+            newest = stamp, self.source.reference(self.source_time(stamp))
+            self.next_stamp += self.period_ns
+            if publish_every:
+                self.publish(*newest)
+        if newest is not None and not publish_every:
+            self.publish(*newest)
 
     def _on_clock(self, message):
         now = conversions.stamp_ns(message.clock)
         if self.origin_ns is None:
             self.origin_ns = 0
-        while self.next_stamp <= now + self.period_ns:
-            self.publish(self.next_stamp)
-            self.next_stamp += self.period_ns
+            self.next_stamp = 0
+        # Every sample up to the first one at or after the consumers' next stamp.
+        self.advance(now + self.control_period_ns + self.period_ns - 1, publish_every=True)
 
-    def _on_timer(self):
-        now = self.get_clock().now().nanoseconds
-        if self.origin_ns is None:
-            self.origin_ns = now
-        self.publish(now)
+    def spin(self, executor, stop):
+        """Serve the executor; in real time publish on the grid, sleeping to each point."""
+        while not stop.is_set():
+            if self.lockstep:
+                executor.spin_once(timeout_sec=0.1)
+                continue
+            now = self.get_clock().now().nanoseconds
+            if self.origin_ns is None:
+                self.origin_ns = self.next_stamp = now
+            if now >= self.next_stamp:
+                self.advance(now, publish_every=False)
+            executor.spin_once(timeout_sec=max(
+                0.0, (self.next_stamp - self.get_clock().now().nanoseconds) * 1e-9))
 
     def _on_vehicle_imu(self, message):
         topic = self.parameters['vehicle_imu_topic']
@@ -170,6 +223,8 @@ class DrivingSimulatorNode(Node):
         now = self.get_clock().now().nanoseconds
         ok, message, values = self.source.status(self.source_time(now))
         values['rejected_messages'] = self.rejections.total()
+        values['samples_published'] = self.published
+        values['reference_rate_hz'] = self.parameters['reference_rate_hz']
         self.diagnostics_publisher.publish(diagnostic_array(
             now, [('driving_simulator: source', OK if ok else WARN, message, values)]))
 

@@ -24,7 +24,7 @@ from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array, ERROR,
                                     OK, ParameterError, ParameterSpec,
                                     Rejections, run_node, sim_time_parameter, WARN)
-from platform_nodes.stamps import buffering, StampedBuffer, subscribe_references
+from platform_nodes.stamps import buffering, ReferenceStreams, StampedBuffer
 
 PARAMETERS = (
     ParameterSpec('rate_hz', control_rate_hz, 'control rate, the rate of the joint states [Hz]',
@@ -101,9 +101,7 @@ class DynamicsControlNode(Node):
         self.statistics = LoopStatistics(self.period)
         self.joint_states = StampedBuffer(16)
         self.accel_commands = StampedBuffer(64)
-        self.reference_pose = StampedBuffer(64)
-        self.reference_twist = StampedBuffer(64)
-        self.reference_accel = StampedBuffer(64)
+        self.references = ReferenceStreams(64)
         self.last_cycle_stamp = None
         self.late_inputs = 0
         self.stale_joint_states = 0
@@ -120,8 +118,7 @@ class DynamicsControlNode(Node):
         subscribe(AccelStamped, interface.ACCEL_COMMAND,
                   buffering(self.accel_commands, conversions.accel_vector,
                             self._run_ready_cycles), interface.CONTROL_QOS)
-        subscribe_references(subscribe, self.reference_pose, self.reference_twist,
-                             self.reference_accel, self._run_ready_cycles)
+        self.references.subscribe(subscribe, self._run_ready_cycles)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f'{"lockstep" if self.lockstep else "real time"} at {config.rate:g} Hz, executor '
@@ -158,14 +155,9 @@ class DynamicsControlNode(Node):
                 return exact, True
             latest = self.accel_commands.at_or_before(stamp)
             return (np.zeros(6) if latest is None else latest), False
-        parts = (self.reference_pose, self.reference_twist, self.reference_accel)
-        exact = [buffer.get(stamp) for buffer in parts]
-        if all(part is not None for part in exact) or self.lockstep:
-            return (None if any(part is None for part in exact) else exact), True
-        latest = [buffer.at_or_before(stamp) for buffer in parts]
-        if any(part is None for part in latest):
-            return None, False
-        return latest, False
+        # The reference between its samples (lockstep: once they cover the stamp).
+        reference = self.references.at(stamp, self.lockstep)
+        return reference, self.lockstep or reference is not None
 
     def _run_ready_cycles(self):
         while True:
@@ -186,16 +178,12 @@ class DynamicsControlNode(Node):
     def _desired(self, value):
         if self.follow_feedback:
             anchor = None
-            reference = self.reference_pose.latest()
-            if reference is not None and self.integrator.config.anchor_frequency > 0.0:
-                twist = self.reference_twist.latest()
-                anchor = DesiredState(reference[1][0], reference[1][1],
-                                      np.zeros(6) if twist is None else twist[1])
+            if self.integrator.config.anchor_frequency > 0.0:
+                anchor = self.references.samples.at(self.last_cycle_stamp)
             return self.integrator.step(value, anchor)
         if value is None:
             return DesiredState(self.initial_position, np.eye(3))
-        (position, rotation), twist, acceleration = value
-        return DesiredState(position, rotation, twist, acceleration)
+        return value
 
     def _cycle(self, stamp, angles, value, on_time):
         tic = time.perf_counter()

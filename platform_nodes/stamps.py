@@ -1,9 +1,11 @@
-"""Samples keyed by their stamp: lockstep waits for an exact stamp, real time takes the latest."""
+"""Samples keyed by their stamp: lockstep waits for them by stamp, real time takes the latest."""
 
 import bisect
 
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 
+from parallel_platform.control import DesiredState
+from parallel_platform.reference_sampling import ReferenceSamples
 from platform_nodes import conversions, interface
 
 
@@ -74,21 +76,74 @@ def buffering(buffer, convert, then):
     return callback
 
 
-def subscribe_references(subscribe, pose, twist, accel, then):
-    """Subscribe the user reference streams (pose, twist, acceleration) into their buffers.
+class ReferenceStreams:
+    """The three user reference streams (pose, twist, acceleration) joined into samples.
+
+    A stamp becomes a sample of `samples` (`parallel_platform.reference_sampling.
+    ReferenceSamples`) once all three of its messages are in; a stamp with a
+    rejected part never does, and the sample before it is carried on instead.
 
     Parameters
     ----------
-    subscribe : callable
-        ``subscribe(message_type, topic, callback, qos)``, e.g.
-        `platform_nodes.runtime.Rejections.subscribe`.
-    pose, twist, accel : StampedBuffer
-        For `interface.REFERENCE_POSE`, `REFERENCE_TWIST`, `REFERENCE_ACCEL` (control QoS).
-    then : callable
-        Called after each stored sample.
+    capacity : int
+        Messages kept per stream, and samples kept.
     """
-    for message_type, topic, buffer, convert in (
-            (PoseStamped, interface.REFERENCE_POSE, pose, conversions.pose_arrays),
-            (TwistStamped, interface.REFERENCE_TWIST, twist, conversions.twist_vector),
-            (AccelStamped, interface.REFERENCE_ACCEL, accel, conversions.accel_vector)):
-        subscribe(message_type, topic, buffering(buffer, convert, then), interface.CONTROL_QOS)
+
+    def __init__(self, capacity=64):
+        self.pose = StampedBuffer(capacity)
+        self.twist = StampedBuffer(capacity)
+        self.accel = StampedBuffer(capacity)
+        self.samples = ReferenceSamples(capacity)
+
+    def joined(self, stamp):
+        """Join the three parts of ``stamp`` [ns] into a sample, if all are in."""
+        parts = [buffer.get(stamp) for buffer in (self.pose, self.twist, self.accel)]
+        if all(part is not None for part in parts):
+            (position, rotation), twist, acceleration = parts
+            self.samples.add(stamp, DesiredState(position, rotation, twist, acceleration))
+
+    def ready(self, stamp):
+        """Lockstep: every stream holds a message stamped at or after ``stamp`` [ns]."""
+        return all((buffer.newest_stamp() or -1) >= stamp
+                   for buffer in (self.pose, self.twist, self.accel))
+
+    def at(self, stamp, lockstep=False):
+        """The reference at ``stamp`` [ns] (`ReferenceSamples.at`); None while there is none.
+
+        In lockstep also None until :meth:`ready`, so that the answer never depends on
+        when the messages arrived.
+        """
+        if lockstep and not self.ready(stamp):
+            return None
+        return self.samples.at(stamp)
+
+    @property
+    def held(self):
+        """References answered past the extrapolation limit (held at rest)."""
+        return self.samples.held
+
+    def subscribe(self, subscribe, then):
+        """Subscribe the three topics (control QoS) into this object.
+
+        Parameters
+        ----------
+        subscribe : callable
+            ``subscribe(message_type, topic, callback, qos)``, e.g.
+            `platform_nodes.runtime.Rejections.subscribe`.
+        then : callable
+            Called without arguments after each stored message.
+        """
+        for message_type, topic, buffer, convert in (
+                (PoseStamped, interface.REFERENCE_POSE, self.pose, conversions.pose_arrays),
+                (TwistStamped, interface.REFERENCE_TWIST, self.twist, conversions.twist_vector),
+                (AccelStamped, interface.REFERENCE_ACCEL, self.accel, conversions.accel_vector)):
+            subscribe(message_type, topic, self._storing(buffer, convert, then),
+                      interface.CONTROL_QOS)
+
+    def _storing(self, buffer, convert, then):
+        def callback(message):
+            stamp = conversions.stamp_ns(message.header.stamp)
+            buffer.add(stamp, convert(message))
+            self.joined(stamp)
+            then()
+        return callback

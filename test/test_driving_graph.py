@@ -14,13 +14,19 @@ from parallel_platform.driving.pcap import write_pcap
 from parallel_platform.driving.scenarios import load_built_in
 from parallel_platform.driving.sources import make_source, SourceSettings
 from parallel_platform.model import load_default_platform
+from parallel_platform.reference_sampling import hold_between
 from platform_apps.cueing_quality import agreement, SIGNAL_FLOOR
+from platform_nodes.driving_simulator_node import PARAMETERS as DRIVING_PARAMETERS
 from test_driving_sources import scenario_capture
 from test_telemetry import beamng_packet, outsim_packet
 
 REPO = Path(__file__).resolve().parents[1]
 BRINGUP_TIMEOUT = 600          # s of wall time; a loaded 2-core machine runs at ~0.1x
 PERIOD_NS = 1_000_000
+#: The driving simulator's sample rate (its default): the washout's step.
+REFERENCE_RATE = next(spec.default for spec in DRIVING_PARAMETERS
+                      if spec.name == 'reference_rate_hz')
+STEPS = int(round(1000.0 / REFERENCE_RATE))
 START_NS = 1_000_000_000       # the source starts at 1 s of sim time (after the tare)
 SURGE, SWAY = 0, 1
 #: Platform-vs-vehicle specific-force correlation of the same chain without ROS (road_car,
@@ -126,19 +132,22 @@ def _cueing_record(record, rotations, settings, scenario):
         ``R^T (a - g)`` less the 1 g of rest (endplate frame), per stamp from the start.
     """
     platform_model = load_default_platform()
-    source = make_source(settings, platform_model, 1000.0)
+    source = make_source(settings, platform_model, REFERENCE_RATE)
     reference = dict(zip(record['reference_stamps'].tolist(), record['reference']))
     measured = dict(zip(record['measured_stamps'].tolist(), record['measured']))
     window_start, window_stop = (int(value) for value in record['windows'][0])
     assert window_start == START_NS
     stamps = [stamp for stamp in range(0, window_stop, PERIOD_NS)]
-    expected = [source.reference((stamp - 0 - START_NS) * 1e-9) for stamp in stamps]
+    # The node's samples, one per reference period, carried on to the 1 kHz stamps.
+    samples = [source.reference((stamp - START_NS) * 1e-9)
+               for stamp in range(0, window_stop, PERIOD_NS * STEPS)]
+    expected = hold_between(samples, 1.0 / REFERENCE_RATE, STEPS)
     source.close()
     inside = [index for index, stamp in enumerate(stamps)
               if stamp >= window_start and stamp in measured and stamp in rotations]
     assert len(inside) >= 0.99 * (window_stop - window_start) / PERIOD_NS
-    # The node stepped its washout exactly once per period, in order: every command of the
-    # window was computed from the very reference of the ROS-free source.
+    # The node stepped its washout exactly once per reference period, in order: every command
+    # of the window was computed from the very reference of the ROS-free source.
     np.testing.assert_array_equal(np.array([reference[stamps[index]] for index in inside]),
                                   np.array([expected[index].acceleration for index in inside]))
     gravity = platform_model.gravity

@@ -17,10 +17,16 @@ from hinf_accel.design_file import load_design
 from hinf_accel.platform_plant import SimulatedPlatformPlant
 from parallel_platform.driving.profiles import make_profile
 from parallel_platform.model import load_default_platform
+from parallel_platform.reference_sampling import hold_between
+from platform_nodes.driving_simulator_node import PARAMETERS as DRIVING_PARAMETERS
 
 REPO = Path(__file__).resolve().parents[1]
 BRINGUP_TIMEOUT = 900          # s of wall time; a loaded 2-core machine runs at ~0.1x
 PERIOD_NS = 1_000_000
+#: The driving simulator's sample rate (its default), and control periods per sample.
+REFERENCE_RATE = next(spec.default for spec in DRIVING_PARAMETERS
+                      if spec.name == 'reference_rate_hz')
+STEPS = int(round(1000.0 / REFERENCE_RATE))
 
 
 def _environment(domain_id):
@@ -70,9 +76,14 @@ def test_imu_through_ros_matches_the_offline_runner(seed_steps):
     than the accelerometer noise (0.02 m/s^2 per sample)."""
     _, record, _, _ = seed_steps
     platform = load_default_platform()
-    profile = make_profile('seed_steps', platform.home_position, 1000.0)
+    # The graph's reference comes at the driving simulator's rate and its consumers carry
+    # each sample on to their 1 kHz stamps (reference_sampling.reference_at): the offline
+    # runner gets the same 1 kHz reference through hold_between.
+    profile = make_profile('seed_steps', platform.home_position, REFERENCE_RATE)
     count = 1900                      # the feedback-on phase: the profile's first 1.9 s
-    reference = np.array([profile.state(index).acceleration for index in range(count)])
+    samples = [profile.state(index) for index in range(count // STEPS + 1)]
+    reference = np.array([state.acceleration for state in
+                          hold_between(samples, 1.0 / REFERENCE_RATE, STEPS)[:count]])
     offline = SimulatedPlatformPlant().run_record(
         reference, compensator=load_design(REPO / 'config' / 'acceleration_feedback.yaml')
         .compensator())
@@ -96,7 +107,16 @@ def test_imu_through_ros_matches_the_offline_runner(seed_steps):
 # -- an outside driver ----------------------------------------------------------------------
 
 class _OutsideDriver:
-    """A reference publisher that knows only the documented topics and message types."""
+    """A reference publisher that knows only the documented topics and message types.
+
+    It joins late and publishes at its own rate (README, "The reference rate" and "Two clock
+    modes"): a sample every 20 ms from 0.4 s of sim time on, at each /clock tick up to the
+    first one at or after the consumers' next stamp (the tick + 1 ms), each with the mean
+    acceleration of its period, which the consumers hold to the next sample.
+    """
+
+    SAMPLE_PERIOD_NS = 20_000_000
+    JOIN_NS = 400_000_000
 
     def __init__(self, domain_id, heave, turn, axis):
         from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
@@ -111,7 +131,8 @@ class _OutsideDriver:
         self.publishers = [self.node.create_publisher(kind, f'/platform/reference/{name}', qos)
                            for kind, name in zip(self.types, ('pose', 'twist', 'accel'))]
         self.heave, self.turn, self.axis = heave, turn, np.asarray(axis, dtype=float)
-        self.next_stamp = 0
+        self.next_stamp = self.JOIN_NS
+        self.newest_stamp = None
         self.states = []
         self.node.create_subscription(Clock, '/clock', self._on_clock, 10)
         self.node.create_subscription(Odometry, '/platform/state', self._on_state, qos)
@@ -148,13 +169,18 @@ class _OutsideDriver:
 
     def _on_clock(self, message):
         now = message.clock.sec * 1_000_000_000 + message.clock.nanosec
-        while self.next_stamp <= now + PERIOD_NS:
+        while self.newest_stamp is None or self.newest_stamp < now + PERIOD_NS:
             self._publish(self.next_stamp)
-            self.next_stamp += PERIOD_NS
+            self.newest_stamp = self.next_stamp
+            self.next_stamp += self.SAMPLE_PERIOD_NS
 
     def _publish(self, stamp):
         pose_type, twist_type, accel_type = self.types
-        value, rate, second = self._shape(stamp)
+        value, rate, _ = self._shape(stamp)
+        # The mean acceleration of the sample's period: held to the next sample, it reaches
+        # that sample's twist.
+        second = (self._shape(stamp + self.SAMPLE_PERIOD_NS)[1] - rate) \
+            / (self.SAMPLE_PERIOD_NS * 1e-9)
         pose, twist, accel = pose_type(), twist_type(), accel_type()
         for message in (pose, twist, accel):
             message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp,

@@ -16,7 +16,7 @@ SEED_STEP_DURATIONS = (0.2, 0.2)
 
 @dataclass(frozen=True)
 class ReferenceProfile:
-    """A reference motion sampled at the control rate: a lead-in, then a loop repeated forever.
+    """A reference motion sampled at its rate: a lead-in, then a loop repeated forever.
 
     Pose, twist and acceleration are mutually consistent at every sample
     (the acceleration at sample ``k`` acts on ``[t_k, t_k+1)``), also across
@@ -102,7 +102,11 @@ def make_profile(name, home_position, rate, amplitude=None, frequency=0.5):
     home_position : numpy.ndarray, shape (3,)
         Base frame [m]; orientation identity.
     rate : float
-        Control rate [Hz].
+        Sample rate [Hz]: the reference rate at which the profile is published
+        (`parallel_platform.reference_sampling.reference_at` carries each sample on
+        to the control periods in between, exactly, the acceleration being held);
+        ``seed_steps``' edges (0.2 s and 0.6 s apart after a 1.5 s lead-in) fall
+        on samples at any rate with 0.1 s a whole number of periods (100, 250 Hz).
     amplitude : numpy.ndarray, shape (6,), optional
         For ``sine``: [m, m, m, rad, rad, rad]; 0.05 m heave when omitted.
     frequency : float

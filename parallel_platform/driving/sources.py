@@ -102,8 +102,8 @@ class ReferenceSource(Protocol):
     def reference(self, time):
         """The reference for ``time`` [s] from the source's start (negative: before it).
 
-        Called exactly once per control period, in order; a washout source
-        steps its washout on each call.
+        Called exactly once per sample period (the ``rate`` of :func:`make_source`),
+        in order; a washout source steps its washout on each call.
 
         Returns
         -------
@@ -437,7 +437,8 @@ def make_source(settings, platform, rate):
     platform : parallel_platform.model.PlatformModel
         Its home pose centres the profiles and the washout.
     rate : float
-        Control rate [Hz]: one :meth:`ReferenceSource.reference` call per period.
+        Sample rate [Hz] (the reference rate, the washout's step): one
+        :meth:`ReferenceSource.reference` call per period.
 
     Returns
     -------

@@ -21,6 +21,8 @@ from test_driving_sources import scenario_capture
 from test_telemetry import beamng_packet, outsim_packet
 
 REPO = Path(__file__).resolve().parents[1]
+#: Every bringup of this module in turn, on the tester's own domain (make test: 77).
+DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID', '77'))
 BRINGUP_TIMEOUT = 600          # s of wall time; a loaded 2-core machine runs at ~0.1x
 PERIOD_NS = 1_000_000
 #: The driving simulator's sample rate (its default): the washout's step.
@@ -163,8 +165,8 @@ def _cueing_record(record, rotations, settings, scenario):
 @pytest.fixture(scope='module')
 def brake(tmp_path_factory):
     """The built-in brake scenario (6 s) and 2 s of rest after it, feedback on."""
-    return _bringup(tmp_path_factory.mktemp('brake'), 74, '--profile', 'scenario:brake',
-                    '--duration', '8')
+    return _bringup(tmp_path_factory.mktemp('brake'), DOMAIN_ID, '--profile',
+                    'scenario:brake', '--duration', '8')
 
 
 def test_brake_scenario_surge_cue_through_the_graph(brake):
@@ -189,7 +191,7 @@ def slalom_replay(tmp_path_factory):
            (0.305, outsim_packet())]
     path = folder / 'slalom_beamng.pcap'
     write_pcap(path, sorted(capture + bad, key=lambda item: item[0]), port=4444)
-    summary, record, rotations = _bringup(folder, 75, '--profile', 'udp:beamng',
+    summary, record, rotations = _bringup(folder, DOMAIN_ID, '--profile', 'udp:beamng',
                                           '--duration', '4', '--driving-param',
                                           f'telemetry_replay_file:={path}')
     return summary, record, rotations, path, len(capture)
@@ -219,7 +221,8 @@ def test_replayed_udp_stream_sway_cue_through_the_graph(slalom_replay):
 def test_bad_source_parameters_stop_the_node_with_one_line(arguments, named):
     process = subprocess.run(
         [sys.executable, '-m', 'platform_nodes.driving_simulator_node', '--ros-args',
-         *arguments], env=_environment(76), capture_output=True, text=True, timeout=120)
+         *arguments], env=_environment(DOMAIN_ID), capture_output=True, text=True,
+        timeout=120)
     assert process.returncode == 2, process.stdout + process.stderr
     lines = process.stderr.strip().splitlines()
     assert len(lines) == 1 and f"parameter '{named}'" in lines[0], process.stderr
@@ -238,7 +241,7 @@ def test_vehicle_imu_topic_drives_the_washout_and_fades_when_it_stops():
 
     from platform_nodes import interface
 
-    domain_id = 78
+    domain_id = DOMAIN_ID
     process = subprocess.Popen(
         [sys.executable, '-m', 'platform_nodes.driving_simulator_node', '--ros-args',
          '-p', 'source:=vehicle_imu', '-p', 'vehicle_imu_topic:=/test_vehicle/imu',

@@ -21,6 +21,8 @@ from parallel_platform.reference_sampling import hold_between
 from platform_nodes.driving_simulator_node import PARAMETERS as DRIVING_PARAMETERS
 
 REPO = Path(__file__).resolve().parents[1]
+#: Every bringup of this module in turn, on the tester's own domain (make test: 77).
+DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID', '77'))
 BRINGUP_TIMEOUT = 900          # s of wall time; a loaded 2-core machine runs at ~0.1x
 PERIOD_NS = 1_000_000
 #: The driving simulator's sample rate (its default), and control periods per sample.
@@ -56,8 +58,8 @@ def _bringup(tmp_path, domain_id, *arguments):
 def seed_steps(tmp_path_factory):
     """Seed steps, 2 s with the compensator on, then 2 s with it switched off at run time."""
     folder = tmp_path_factory.mktemp('seed_steps')
-    return _bringup(folder, 51, '--profile', 'seed_steps', '--duration', '2', '--feedback',
-                    'both', '--rrd', str(folder / 'run.rrd'))
+    return _bringup(folder, DOMAIN_ID, '--profile', 'seed_steps', '--duration', '2',
+                    '--feedback', 'both', '--rrd', str(folder / 'run.rrd'))
 
 
 def test_feedback_reduces_the_heave_error_at_least_five_times(seed_steps):
@@ -216,13 +218,13 @@ def test_an_outside_node_drives_the_platform_through_the_documented_topics(tmp_p
     direction that the package got wrong on both sides shows here."""
     document = yaml.safe_load((REPO / 'config' / 'platform.yaml').read_text())
     axis = np.array([1.0, -2.0, 2.0]) / 3.0          # roll, pitch and yaw together
-    driver = _OutsideDriver(52, heave=0.03, turn=np.radians(2.0), axis=axis)
+    driver = _OutsideDriver(DOMAIN_ID, heave=0.03, turn=np.radians(2.0), axis=axis)
     driver.home_z = float(document['platform']['home_position'][2])
     try:
         # Compensator off: it trades pose for acceleration (its command integrates away from
         # the reference, pulled back at 0.5 rad/s), and this test is about the pose.
-        summary, record, logs, _ = _bringup(tmp_path, 52, '--profile', 'none', '--duration',
-                                            '2', '--feedback', 'off')
+        summary, record, logs, _ = _bringup(tmp_path, DOMAIN_ID, '--profile', 'none',
+                                            '--duration', '2', '--feedback', 'off')
     finally:
         driver.close()
     states = np.array(driver.states)

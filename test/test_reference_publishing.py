@@ -19,7 +19,7 @@ from parallel_platform.model import load_default_platform
 from platform_nodes import conversions, interface
 
 REPO = Path(__file__).resolve().parents[1]
-DOMAIN_ID = 86
+DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID', '77'))
 CONTROL_PERIOD_NS = 1_000_000
 
 

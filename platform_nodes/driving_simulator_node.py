@@ -1,5 +1,7 @@
 """The reference publisher: a built-in profile, or vehicle motion through the washout."""
 
+import math
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped
 from rclpy.node import Node
@@ -20,9 +22,10 @@ from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnos
 PARAMETERS = (
     ParameterSpec('rate_hz', control_rate_hz, 'the control rate [Hz]: the consumers\' period, '
                   'which lockstep samples run ahead of', bounds=(1.0, 2000.0)),
-    ParameterSpec('reference_rate_hz', 250.0, 'reference samples per second, and the '
+    ParameterSpec('reference_rate_hz', 0.0, 'reference samples per second, and the '
                   'washout\'s step (telemetry is read at each sample); must divide rate_hz '
-                  'into whole periods [Hz]', bounds=(1.0, 2000.0)),
+                  'into whole periods; 0: rate_hz over the smallest whole number that brings '
+                  'it to 250 Hz or below [Hz]', bounds=(0.0, 2000.0)),
     ParameterSpec('source', 'profile', 'where the references come from: profile (built-in), '
                   'scenario (file through the washout), udp (game telemetry through the '
                   'washout), vehicle_imu (sensor_msgs/Imu topic through the washout)',
@@ -66,6 +69,30 @@ PARAMETERS = (
 )
 #: The parameters that are source settings (the fields of SourceSettings).
 _SETTINGS = tuple(SourceSettings.__dataclass_fields__)
+#: Highest reference rate chosen by default [Hz]: the seed steps' edges (0.1 s apart at the
+#: finest) on samples, the washout's 80 rad/s smoothing warped under 1 % by its Tustin step,
+#: a quarter of the messages of 1 kHz.
+DEFAULT_REFERENCE_RATE = 250.0
+
+
+def reference_rate(control_rate, requested=0.0):
+    """The reference rate [Hz]: ``requested``, or by default the control rate over the
+    smallest whole number that brings it to `DEFAULT_REFERENCE_RATE` or below.
+
+    Raises
+    ------
+    ParameterError
+        If ``requested`` does not divide ``control_rate`` into whole periods.
+    """
+    if requested == 0.0:
+        return control_rate / math.ceil(control_rate / DEFAULT_REFERENCE_RATE - 1e-9)
+    steps = control_rate / requested
+    if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+        raise ParameterError(
+            f"parameter 'reference_rate_hz': {requested:g} Hz does not divide the control rate "
+            f'{control_rate:g} Hz into whole periods (allowed: 0, or {control_rate:g} / n Hz for '
+            'a whole n)')
+    return requested
 
 
 class DrivingSimulatorNode(Node):
@@ -102,13 +129,7 @@ class DrivingSimulatorNode(Node):
         self.lockstep = sim_time_parameter(self)
         config_dir = default_config_dir()
         platform = load_platform(values['platform_file'] or config_dir / 'platform.yaml')
-        rate = values['reference_rate_hz']
-        steps = values['rate_hz'] / rate
-        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
-            raise ParameterError(
-                f"parameter 'reference_rate_hz': {rate:g} Hz does not divide the control rate "
-                f"{values['rate_hz']:g} Hz into whole periods (allowed: "
-                f"{values['rate_hz']:g} / n Hz for a whole n)")
+        self.rate = rate = reference_rate(values['rate_hz'], values['reference_rate_hz'])
         self.period_ns = int(round(1e9 / rate))
         self.control_period_ns = int(round(1e9 / values['rate_hz']))
         settings = SourceSettings(**{name: values[name] for name in _SETTINGS})
@@ -224,7 +245,7 @@ class DrivingSimulatorNode(Node):
         ok, message, values = self.source.status(self.source_time(now))
         values['rejected_messages'] = self.rejections.total()
         values['samples_published'] = self.published
-        values['reference_rate_hz'] = self.parameters['reference_rate_hz']
+        values['reference_rate_hz'] = self.rate
         self.diagnostics_publisher.publish(diagnostic_array(
             now, [('driving_simulator: source', OK if ok else WARN, message, values)]))
 

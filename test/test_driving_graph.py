@@ -16,7 +16,7 @@ from parallel_platform.driving.sources import make_source, SourceSettings
 from parallel_platform.model import load_default_platform
 from parallel_platform.reference_sampling import hold_between
 from platform_apps.cueing_quality import agreement, SIGNAL_FLOOR
-from platform_nodes.driving_simulator_node import PARAMETERS as DRIVING_PARAMETERS
+from platform_nodes.driving_simulator_node import reference_rate
 from test_driving_sources import scenario_capture
 from test_telemetry import beamng_packet, outsim_packet
 
@@ -26,8 +26,7 @@ DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID', '77'))
 BRINGUP_TIMEOUT = 600          # s of wall time; a loaded 2-core machine runs at ~0.1x
 PERIOD_NS = 1_000_000
 #: The driving simulator's sample rate (its default): the washout's step.
-REFERENCE_RATE = next(spec.default for spec in DRIVING_PARAMETERS
-                      if spec.name == 'reference_rate_hz')
+REFERENCE_RATE = reference_rate(1000.0)
 STEPS = int(round(1000.0 / REFERENCE_RATE))
 START_NS = 1_000_000_000       # the source starts at 1 s of sim time (after the tare)
 SURGE, SWAY = 0, 1

@@ -18,7 +18,7 @@ from hinf_accel.platform_plant import SimulatedPlatformPlant
 from parallel_platform.driving.profiles import make_profile
 from parallel_platform.model import load_default_platform
 from parallel_platform.reference_sampling import hold_between
-from platform_nodes.driving_simulator_node import PARAMETERS as DRIVING_PARAMETERS
+from platform_nodes.driving_simulator_node import reference_rate
 
 REPO = Path(__file__).resolve().parents[1]
 #: Every bringup of this module in turn, on the tester's own domain (make test: 77).
@@ -26,8 +26,7 @@ DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID', '77'))
 BRINGUP_TIMEOUT = 900          # s of wall time; a loaded 2-core machine runs at ~0.1x
 PERIOD_NS = 1_000_000
 #: The driving simulator's sample rate (its default), and control periods per sample.
-REFERENCE_RATE = next(spec.default for spec in DRIVING_PARAMETERS
-                      if spec.name == 'reference_rate_hz')
+REFERENCE_RATE = reference_rate(1000.0)
 STEPS = int(round(1000.0 / REFERENCE_RATE))
 
 

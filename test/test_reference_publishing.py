@@ -17,6 +17,7 @@ from rosgraph_msgs.msg import Clock
 from parallel_platform.driving.profiles import make_profile
 from parallel_platform.model import load_default_platform
 from platform_nodes import conversions, interface
+from platform_nodes.driving_simulator_node import reference_rate
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID', '77'))
@@ -137,6 +138,12 @@ def test_lockstep_publishes_the_reference_rate_one_sample_ahead(reference_rate):
     np.testing.assert_array_equal(np.array([accel[stamp] for stamp in stamps]),
                                   [profile.state(index).acceleration
                                    for index in range(len(stamps))])
+
+
+def test_the_default_reference_rate_divides_the_control_rate_to_250_hz_or_below():
+    assert [reference_rate(rate) for rate in (1000.0, 500.0, 2000.0, 200.0, 300.0, 50.0)] == \
+        [250.0, 250.0, 250.0, 200.0, 150.0, 50.0]
+    assert reference_rate(1000.0, 100.0) == 100.0
 
 
 def test_a_reference_rate_that_does_not_divide_the_control_rate_is_one_line():

@@ -143,6 +143,9 @@ class ControlStage:
         self.counters = {'kinematics_failures': 0, 'rejected_references': 0,
                          'clipped_references': 0}
         self.last_error = ''
+        # The guard's one-time check of its fast box (3^6 poses through the inverse
+        # kinematics, about a second) happens here, at start-up, never in a period.
+        self.guard.well_inside(DesiredState(self.initial_position, np.eye(3)))
 
     def guarded(self, desired):
         """``(reference, clipped, reason)``: the desired state inside the workspace."""

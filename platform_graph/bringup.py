@@ -150,6 +150,9 @@ def loop_host_arguments(arguments):
         overrides['acceleration_feedback:design_file'] = arguments.design_file
     if arguments.hardware != 'simulated':
         overrides['loop_host:hardware'] = arguments.hardware
+    if not lockstep and arguments.rate_hz % 100.0:     # e.g. 250 Hz: streams at 125 Hz
+        overrides['loop_host:publish_rate_hz'] = arguments.rate_hz / max(
+            1, round(arguments.rate_hz / 100.0))
     result = ['--ros-args', '--params-file', str(default_config_dir() / 'nodes.yaml')]
     for key, value in overrides.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)

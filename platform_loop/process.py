@@ -213,6 +213,10 @@ def main(argv=None):
                             bool(settings.get('lock_memory', False)))
     loop.setup = '; '.join(lines)
     _say(f'loop: real-time set-up: {loop.setup or "default scheduling"}')
+    load = getattr(loop.hardware, 'bus_load', None)
+    if load is not None:
+        _say(f'loop: CiA 402 bus load {100 * load.load:.0f} % ({load.bits_per_cycle} bits '
+             f'per SYNC at worst, {1e3 * load.cycle_time:.2f} ms of each period)')
     freeze_heap()
     runner = run_lockstep if loop.settings.lockstep else run_realtime
     try:

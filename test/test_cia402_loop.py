@@ -1,17 +1,20 @@
-"""The two back ends under the same loop: the seed's heave motion through the CiA 402 drives.
+"""The two back ends under the same loop: the seed's heave motion, a stall and its reset.
 
 The real loop (`platform_loop.process.build_loop`) runs in lockstep at 250 Hz without the
 compensator, once on `SimulatedHardware` and once on `Cia402Hardware` with its simulated
 drives (the same simulated platform, the same IMU noise), fed the seed's heave profile
 sample by sample; the heave RMS error of the IMU against the ``G_D``-filtered reference
 must agree within 10 % (the issue's criterion), the bus's whole-per-mille torques and
-whole-increment encoders being all that differs.
+whole-increment encoders being all that differs. A stalled writer trips each back end's
+own watchdog, and one ``~/reset`` clears it on both.
 """
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 from parallel_platform.config import default_config_dir
+from parallel_platform.drive import DriveState
 from parallel_platform.driving.profiles import make_profile
 from parallel_platform.model import load_default_platform
 from platform_graph.summary import desired_response
@@ -82,3 +85,42 @@ def test_cia402_runs_the_seed_heave_motion_as_the_simulated_hardware(tmp_path):
           f'({100 * (cia402 / simulated - 1):+.2f} %)')
     assert simulated > 0.1                 # the motion is there (dynamic control alone)
     assert abs(cia402 / simulated - 1.0) <= 0.10
+
+
+@pytest.mark.parametrize('hardware, fault', [('simulated', 'hardware_command_timeout'),
+                                             ('cia402', 'hardware_command_timeout_node1')])
+def test_a_stall_brakes_and_the_service_resets_it_on_both_back_ends(tmp_path, hardware,
+                                                                    fault):
+    """The hardware's own watchdog after a stall of the writer, then one ~/reset clears it."""
+    settings = {'rate_hz': RATE, 'mode': 'lockstep', 'feedback': False, 'executor': 'fused',
+                'hardware': hardware, 'enable_on_start': True,
+                'hardware_command_timeout_s': 0.01}
+    path = tmp_path / 'cia402.yaml'
+    path.write_text((default_config_dir() / 'cia402.yaml').read_text().replace(
+        'channel: parallel_platform ', 'channel: h22-stall '))
+    settings['cia402_file'] = str(path)
+    exchange = ex.Exchange()
+    loop = build_loop(settings, exchange)
+    try:
+        index = 0
+        for index in range(40):
+            loop.run_period(index)
+        assert loop.output.state is DriveState.ENABLED
+        # The writer stalls for four periods: the hardware is read, nothing is written.
+        for index in range(40, 44):
+            loop.hardware.read(index * PERIOD)
+        for index in range(44, 60):
+            loop.run_period(index)
+        assert loop.output.state is DriveState.FAULT and loop.output.fault == fault
+        sequence = exchange.post_request(ex.REQUEST_RESET)
+        for index in range(60, 80):
+            loop.run_period(index)
+        ok, message = exchange.acknowledgement(sequence)
+        assert ok, message
+        assert loop.output.state in (DriveState.BRAKED, DriveState.DISABLED)
+        assert loop.output.fault is None and loop.drive.counters['hardware_faults'] == 1
+    finally:
+        loop.control.controller.inverse_dynamics.close()
+        loop.hardware.deactivate()
+        loop.hardware.close()
+        exchange.close(unlink=True)

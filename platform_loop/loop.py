@@ -45,7 +45,8 @@ class LoopSettings:
         Real time: a ROS side silent this long is lost: controlled stop [s].
     lockstep_timeout : float
         Lockstep: wall time to wait for a period's reference sample before running on
-        with the newest (counted as a late reference) [s].
+        with the newest (counted as a late reference) [s]; long, so that a loaded machine
+        never makes a run differ (a publisher that has stopped costs it once).
     lockstep_start_timeout : float
         Lockstep: wall time to wait for the first reference sample [s].
     enable_on_start : bool
@@ -64,7 +65,7 @@ class LoopSettings:
     lockstep: bool = False
     reference_hold: float = 0.05
     bridge_timeout: float = 0.5
-    lockstep_timeout: float = 2.0
+    lockstep_timeout: float = 20.0
     lockstep_start_timeout: float = 120.0
     enable_on_start: bool = False
     status_every: int = 20

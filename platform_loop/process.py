@@ -100,7 +100,7 @@ def build_loop(settings, exchange):
         period=period, lockstep=lockstep,
         reference_hold=settings.get('reference_hold_s', 0.05),
         bridge_timeout=settings.get('bridge_timeout_s', 0.5),
-        lockstep_timeout=settings.get('lockstep_timeout_s', 2.0),
+        lockstep_timeout=settings.get('lockstep_timeout_s', 20.0),
         true_state_every=int(settings.get('decimation', 10))
         * int(settings.get('true_state_decimation', 10)),
         enable_on_start=bool(settings.get('enable_on_start', False)))

@@ -77,7 +77,7 @@ PARAMETERS = (
                   'this long [s]', bounds=(0.0005, 1.0)),
     ParameterSpec('reference_hold_s', 0.05, 'the newest reference sample is extrapolated this '
                   'long, then its pose is held at rest [s]', bounds=(0.0, 5.0)),
-    ParameterSpec('lockstep_timeout_s', 2.0, 'lockstep: wall time to wait for a period\'s '
+    ParameterSpec('lockstep_timeout_s', 20.0, 'lockstep: wall time to wait for a period\'s '
                   'reference sample before running on with the newest [s]',
                   bounds=(0.01, 600.0)),
 )

@@ -65,7 +65,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--duration', type=float, default=600.0, help='wall seconds')
     parser.add_argument('--profile', default='sine', help='reference profile (long, smooth)')
-    parser.add_argument('--rt-priority', type=int, default=0)
+    parser.add_argument('--rt-priority', type=int, default=None,
+                        help="the bringup's --rt-priority (default: its own)")
     parser.add_argument('--domain-id', type=int, default=45)
     parser.add_argument('--sample-every', type=float, default=10.0,
                         help='seconds between samples of every node\'s resident memory')
@@ -75,7 +76,8 @@ def main(argv=None):
     command = [sys.executable, '-m', 'platform_graph.bringup', '--mode', 'realtime',
                '--profile', arguments.profile, '--duration', str(arguments.duration),
                '--feedback', 'on', '--domain-id', str(arguments.domain_id),
-               '--rt-priority', str(arguments.rt_priority), '--summary-json',
+               *(['--rt-priority', str(arguments.rt_priority)]
+                 if arguments.rt_priority is not None else []), '--summary-json',
                str(summary_path), '--log-dir', str(out / 'logs'),
                '--timeout', str(arguments.duration + 300)]
     started = time.monotonic()
@@ -103,6 +105,14 @@ def main(argv=None):
     for name, memory in summary['resident_mb'].items():
         print(f"| {name} | {memory['start']:.1f} | {memory['end']:.1f} |")
     print(json.dumps(summary['resident_mb']))
+    minutes = [line.split('loop host: ', 1)[1] for line in
+               (out / 'logs' / 'loop_host.log').read_text().splitlines()
+               if 'loop host: the last' in line] if (out / 'logs' / 'loop_host.log').is_file() \
+        else []
+    if minutes:
+        # Steady or not: the loop's misses minute by minute.
+        print('\nthe loop, minute by minute:')
+        print('\n'.join(minutes))
     # The samples of the measured run: after the first minute (start-up, the DDS
     # discovery and the first allocations) up to the last one before the shutdown.
     steady = [sample for sample in samples if sample[0] >= 60.0] or samples

@@ -49,6 +49,9 @@ class StreamPublisher:
         self.reference_sample = None
         self.last_period = None
         self.next_diagnostics = 0.0
+        self.next_minute = 0.0
+        self.minute_counts = None
+        self.minute_start = 0.0
         self.records_since_diagnostics = 0
 
     def start(self):
@@ -81,8 +84,26 @@ class StreamPublisher:
             if now >= self.next_diagnostics:
                 self.next_diagnostics = now + 1.0
                 self.host.publish_diagnostics(self.diagnostics())
+            if now >= self.next_minute:
+                self._log_minute(now)
             if not len(records):
                 time.sleep(0.0005 if lockstep else 0.002)
+
+    def _log_minute(self, now):
+        """One log line a minute: the loop's periods, misses and skips since the last one."""
+        values, _ = self.exchange.read_status()
+        status = dict(zip(STATUS_NAMES, values))
+        current = (status['periods'], status['deadline_misses'], status['skipped_periods'])
+        if self.minute_counts is not None:
+            periods, late, skipped = (a - b for a, b in zip(current, self.minute_counts))
+            total = periods + skipped
+            self.host.host.get_logger().info(
+                f'loop host: the last {now - self.minute_start:.0f} s: {int(periods)} periods, '
+                f'{int(late)} late, {int(skipped)} skipped '
+                f'({100.0 * (late + skipped) / total if total else 0.0:.3f} % missed)')
+        self.minute_counts = current
+        self.minute_start = now
+        self.next_minute = now + 60.0
 
     def _publish_clock(self):
         """``/clock`` at the loop's time; repeated every 0.2 s while the loop waits there,

@@ -222,3 +222,16 @@ def test_a_box_outside_the_workspace_is_refused(platform, configs):
                                                              crank_angle_margin=0.3))
     with pytest.raises(ConfigError, match='crank_angle_margin_deg'):
         MpcCueing(platform, wide, washout_config, PERIOD)
+
+
+def test_the_mpc_preset_is_a_cueing_preset_of_the_sources(platform):
+    from parallel_platform.driving.sources import make_source, SourceSettings
+    source = make_source(SourceSettings(source='scenario', scenario='brake',
+                                        cueing_preset='road_car_mpc'), platform, 1.0 / PERIOD)
+    assert isinstance(source.washout, MpcCueing)
+    references = [source.reference(k * PERIOD) for k in range(-5, 600)]
+    ok, _, values = source.status(600 * PERIOD)
+    assert ok and values['cueing_preset'] == 'road_car_mpc'
+    assert values['washout_steps'] == 605
+    # braking: the platform pitches nose down (tilt coordination) within 1.2 s
+    assert pin.rpy.matrixToRpy(references[-1].rotation)[1] > math.radians(0.5)

@@ -1,6 +1,7 @@
 """Washout against model-predictive cueing, scored by perceived motion: table, goals, plots."""
 
 import argparse
+import dataclasses
 import math
 from pathlib import Path
 import sys
@@ -14,7 +15,7 @@ from parallel_platform.driving.cueing import ClassicalWashout
 from parallel_platform.driving.cueing_config import load_mpc_config
 from parallel_platform.driving.motion import STANDARD_GRAVITY
 from parallel_platform.driving.mpc_cueing import MpcCueing
-from parallel_platform.driving.perception_score import perception_score
+from parallel_platform.driving.perception_score import MAX_LAG, perception_score
 from parallel_platform.model import AXIS_NAMES, load_default_platform
 
 #: The algorithms compared: name -> (MPC?, preview?).
@@ -37,9 +38,17 @@ def cue_motion(references, gravity):
     return np.hstack([force, np.einsum('nji,nj->ni', rotations, omega)])
 
 
-def run_algorithm(platform, algorithm, force, rate, period, preset='road_car_mpc', fault=None):
-    """References of one algorithm on sampled vehicle motion, the cueing, its tilt rates."""
+def run_algorithm(platform, algorithm, force, rate, period, preset='road_car_mpc', fault=None,
+                  wall_clock=False):
+    """References of one algorithm on sampled vehicle motion, the cueing, its tilt rates.
+
+    Offline the solve deadline is off unless ``wall_clock``: the score is the
+    algorithm's, not the machine's load; lateness comes from ``fault``.
+    """
     mpc_config, washout_config = load_mpc_config(preset=preset)
+    if not wall_clock:
+        mpc_config = dataclasses.replace(mpc_config, fallback=dataclasses.replace(
+            mpc_config.fallback, deadline=math.inf))
     use_mpc, preview = ALGORITHMS[algorithm]
     references, tilt_rates = [], []
     if not use_mpc:
@@ -77,7 +86,7 @@ def violations(platform, cueing, references, tilt_rates):
                 cueing.smallest_crank_margin)}
 
 
-def scenario_rows(name, period=0.001, tail=2.0, faults=True):
+def scenario_rows(name, period=0.001, tail=2.0, faults=True, wall_clock=False):
     """Every algorithm on one scenario: the perception score, limits, solve times."""
     platform = load_default_platform()
     scenario = scenario_files.resolve_scenario(name)
@@ -93,7 +102,8 @@ def scenario_rows(name, period=0.001, tail=2.0, faults=True):
     rows = []
     for algorithm, fault in runs:
         references, cueing, tilt_rates = run_algorithm(
-            platform, algorithm, force, rate, period, fault=None if fault is None else fault[1])
+            platform, algorithm, force, rate, period, fault=None if fault is None else fault[1],
+            wall_clock=wall_clock)
         cue = cue_motion(references, gravity)
         score = perception_score(vehicle, cue, period)
         row = {'scenario': scenario.name, 'algorithm': algorithm + (
@@ -142,6 +152,13 @@ def _value(value, spec):
     return '-' if value is None or not math.isfinite(value) else format(value, spec)
 
 
+def _delay(delay):
+    """Delay in ms; ``>=500`` when the search hit its bound (no clear lag)."""
+    if math.isfinite(delay) and abs(delay) >= MAX_LAG - 1e-9:
+        return f'{">=" if delay > 0 else "<=-"}{1e3 * MAX_LAG:.0f}'
+    return _value(1e3 * delay, '.0f')
+
+
 def markdown_table(rows):
     """The README's comparison table."""
     lines = ['| scenario | cueing | force RMS [m/s^2] | corr | NAAD | delay [ms] | '
@@ -153,7 +170,7 @@ def markdown_table(rows):
         lines.append(
             f'| {row["scenario"]} | {row["algorithm"]} | {force["rms_error"]:.3f} | '
             f'{_value(force["correlation"], ".2f")} | {_value(force["naad"], ".2f")} | '
-            f'{_value(1e3 * force["delay"], ".0f")} | '
+            f'{_delay(force["delay"])} | '
             f'{force["false_cue_s"] + rotation["false_cue_s"]:.2f} | '
             f'{math.degrees(rotation["rms_error"]):.2f} | '
             f'{_value(rotation["correlation"], ".2f")} | '
@@ -202,6 +219,9 @@ def build_parser():
     parser.add_argument('--period', type=float, default=0.001, help='control period [s]')
     parser.add_argument('--no-faults', action='store_true',
                         help='skip the runs with 5 %% late solves and a 1 s outage')
+    parser.add_argument('--wall-clock', action='store_true',
+                        help='discard solves slower than the preset deadline, as live (the '
+                             'score then depends on the machine\'s load)')
     parser.add_argument('--out', default='out/cueing_comparison', help='folder for the PNGs')
     return parser
 
@@ -214,7 +234,8 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name in arguments.scenarios:
-        scenario = scenario_rows(name, arguments.period, faults=not arguments.no_faults)
+        scenario = scenario_rows(name, arguments.period, faults=not arguments.no_faults,
+                                 wall_clock=arguments.wall_clock)
         plot_scenario(scenario, out / f'{scenario[0]["scenario"]}.png')
         rows += scenario
     print(markdown_table(rows))

@@ -2,7 +2,7 @@
 
 The real loop (`platform_loop.process.build_loop` with ``hardware: cia402``) runs period by
 period in lockstep; a third bus on the channel records every frame, which the tests decode
-with struct from the standard's layouts (CiA 301 PDO mapping entries, CiA 402 Table 30).
+with struct from the standard's layouts (CiA 301 PDO mapping entries, the CiA 402 statusword bits).
 """
 
 import math
@@ -124,7 +124,7 @@ def _targets(frames):
 
 # -- the standard's tables -------------------------------------------------------------------
 
-#: CiA 402 Table 30: statusword bits (mask, value) of each state.
+#: CiA 402 (IEC 61800-7-201), the statusword: bits (mask, value) of each state.
 STANDARD_STATES = {
     'NOT READY TO SWITCH ON': (0b0100_1111, 0b0000_0000),
     'SWITCH ON DISABLED': (0b0100_1111, 0b0100_0000),
@@ -138,7 +138,7 @@ STANDARD_STATES = {
 
 
 def test_statusword_decoding_of_every_state():
-    """Every state of Table 30 decodes from its bits whatever the don't-care bits hold."""
+    """Every state of the statusword decodes from its bits whatever the other bits hold."""
     rng = np.random.default_rng(402)
     for state, (mask, value) in STANDARD_STATES.items():
         for free in rng.integers(0, 1 << 16, size=50):

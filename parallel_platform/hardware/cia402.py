@@ -21,7 +21,7 @@ from parallel_platform.hardware.cia402_config import BRAKE_BIT, check_bus_rate, 
 from parallel_platform.hardware.interface import (HardwareError, HardwareInterface,
                                                   HardwareReading)
 
-#: Controlword that holds each state (CiA 402 Table 27: the commands that lead into it).
+#: Controlword that holds each state (the CiA 402 device-control commands that lead into it).
 HOLD_CONTROLWORDS = {'OPERATION ENABLED': 0x0F, 'SWITCHED ON': 0x07,
                      'READY TO SWITCH ON': 0x06, 'SWITCH ON DISABLED': 0x00}
 #: The way up to Operation Enabled, one transition a SYNC cycle.
@@ -41,7 +41,7 @@ LOCKSTEP_RESPONSE_TIMEOUT = 1.0
 
 
 def decode_statusword(statusword):
-    """The CiA 402 state of a statusword (python-canopen's masks, Table 30), or 'UNKNOWN'."""
+    """The CiA 402 state of a statusword (python-canopen's masks), or 'UNKNOWN'."""
     for state, (mask, value) in State402.SW_MASK.items():
         if statusword & mask == value:
             return state
@@ -64,7 +64,7 @@ def target_state(drive_state, torques):
 
 
 def next_controlword(state, target):
-    """The controlword one transition from ``state`` towards ``target`` (Figure 21).
+    """The controlword one transition from ``state`` towards ``target`` (CiA 402).
 
     Upwards one step per cycle (Shutdown 0x06, Switch On 0x07, Enable Operation 0x0F),
     downwards directly (Disable Operation 0x07, Shutdown 0x06, Disable Voltage 0x00). A

@@ -17,7 +17,7 @@ import numpy as np
 from parallel_platform.hardware.cia402_config import BRAKE_BIT
 from parallel_platform.hardware.simulated import SimulatedHardware
 
-#: Statusword of each device state (CiA 402 Table 30 bits, plus bit 4 voltage enabled
+#: Statusword of each device state (the CiA 402 state bits, plus bit 4 voltage enabled
 #: where the power stage is on and bit 9 remote).
 STATUSWORDS = {
     'NOT READY TO SWITCH ON': 0x0200, 'SWITCH ON DISABLED': 0x0240,
@@ -33,7 +33,7 @@ INJECTIONS = ('fault', 'emcy', 'silence', 'heartbeat', 'frozen')
 
 
 def device_transition(state, controlword):
-    """The device state after ``controlword`` in ``state`` (CiA 402 Table 27, Figure 21).
+    """The device state after ``controlword`` in ``state`` (CiA 402 device control).
 
     The fault reset (a rising edge of bit 7) is handled by the caller; quick stop option
     code 2 (stop, then Switch On Disabled) is assumed.

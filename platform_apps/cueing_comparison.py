@@ -117,6 +117,50 @@ def scenario_rows(name, period=0.001, tail=2.0, faults=True, wall_clock=False):
     return rows
 
 
+def replay_rows(path, telemetry, period=0.001, tail=2.0, wall_clock=False):
+    """Washout and MPC (live) on a recorded telemetry stream, through the replay source.
+
+    The capture plays through :func:`parallel_platform.driving.sources.make_source`
+    (loopback socket, decoder, fade), as the node would play it; the vehicle
+    motion scored against is the stream as the source decoded it.
+    """
+    from parallel_platform.driving.sources import make_source, SourceSettings
+    platform = load_default_platform()
+    gravity = float(np.linalg.norm(platform.gravity))
+    rows = []
+    for algorithm, preset in (('washout', 'road_car'), ('mpc', 'road_car_mpc')):
+        source = make_source(SourceSettings(source='udp', telemetry=telemetry,
+                                            telemetry_replay_file=str(path),
+                                            cueing_preset=preset), platform, 1.0 / period)
+        cueing = source.washout
+        if isinstance(cueing, MpcCueing) and not wall_clock:
+            cueing.config = dataclasses.replace(cueing.config, fallback=dataclasses.replace(
+                cueing.config.fallback, deadline=math.inf))
+        count = int(round((source.motion.datagrams[-1][0] + tail) / period))
+        references, vehicle, tilt_rates = [], [], []
+        try:
+            for k in range(count):
+                tilt_rates.append(cueing.tilt_rates if isinstance(cueing, MpcCueing)
+                                  else cueing.parts.tilt_rate)
+                references.append(source.reference(k * period))
+                motion = source.last_motion
+                vehicle.append(np.concatenate([motion.specific_force - [0.0, 0.0,
+                                                                        STANDARD_GRAVITY],
+                                               motion.angular_velocity]))
+        finally:
+            source.close()
+        score = perception_score(np.array(vehicle), cue_motion(references, gravity), period)
+        row = {'scenario': Path(path).stem, 'algorithm': algorithm, 'score': score,
+               'time': np.arange(count) * period,
+               'limits': violations(platform, cueing, references, np.array(tilt_rates))}
+        if isinstance(cueing, MpcCueing):
+            times = 1e3 * np.array(cueing.solve_times)
+            row['solve_ms'] = (float(np.percentile(times, 99)), float(times.max()))
+            row['counters'] = dict(cueing.counters)
+        rows.append(row)
+    return rows
+
+
 def goals(rows):
     """The issue's goals per scenario: ``(scenario, goal, value, met)``."""
     results = []
@@ -125,7 +169,9 @@ def goals(rows):
         washout = by_key[(scenario, 'washout')]
         for algorithm, needed in (('mpc', FORCE_GAIN_GOAL[0]),
                                   ('mpc preview', FORCE_GAIN_GOAL[1])):
-            score = by_key[(scenario, algorithm)]
+            score = by_key.get((scenario, algorithm))
+            if score is None:            # a replay: live only
+                continue
             gain = 1.0 - score['force']['rms_error'] / washout['force']['rms_error']
             results.append((scenario, f'{algorithm}: force RMS below washout >= '
                             f'{100 * needed:.0f} %', f'{100 * gain:.0f} %', gain >= needed))
@@ -219,6 +265,9 @@ def build_parser():
     parser.add_argument('--period', type=float, default=0.001, help='control period [s]')
     parser.add_argument('--no-faults', action='store_true',
                         help='skip the runs with 5 %% late solves and a 1 s outage')
+    parser.add_argument('--replay', default=None,
+                        help='also score a recorded telemetry stream (pcap), live only')
+    parser.add_argument('--telemetry', default='beamng', help='decoder of --replay')
     parser.add_argument('--wall-clock', action='store_true',
                         help='discard solves slower than the preset deadline, as live (the '
                              'score then depends on the machine\'s load)')
@@ -242,6 +291,11 @@ def main(argv=None):
     print()
     for scenario, goal, value, met in goals(rows):
         print(f'{"met    " if met else "NOT MET"} {scenario:<12} {goal}: {value}')
+    if arguments.replay:
+        replayed = replay_rows(arguments.replay, arguments.telemetry, arguments.period,
+                               wall_clock=arguments.wall_clock)
+        print('\n' + markdown_table(replayed))
+        rows += replayed
     print(f'\nplots in {out}/ ({time.monotonic() - started:.0f} s)')
     return rows
 

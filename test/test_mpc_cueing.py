@@ -235,3 +235,24 @@ def test_the_mpc_preset_is_a_cueing_preset_of_the_sources(platform):
     assert values['washout_steps'] == 605
     # braking: the platform pitches nose down (tilt coordination) within 1.2 s
     assert pin.rpy.matrixToRpy(references[-1].rotation)[1] > math.radians(0.5)
+
+
+def test_a_replayed_stream_is_cued_by_both_and_scored(tmp_path):
+    """A BeamNG capture of the slalom through the replay source: limits held, yaw better."""
+    from parallel_platform.driving.pcap import write_pcap
+    from platform_apps.cueing_comparison import goals, replay_rows
+    from test_driving_sources import scenario_capture
+    path = tmp_path / 'slalom.pcap'
+    write_pcap(path, scenario_capture('slalom', 5.0), port=4444)
+    rows = replay_rows(path, 'beamng', PERIOD, tail=1.0)
+    washout, mpc = (row['score'] for row in rows)
+    assert [row['algorithm'] for row in rows] == ['washout', 'mpc']
+    # both saw the same stream, the slalom's +-5 m/s^2 of sway
+    np.testing.assert_array_equal(washout['perceived_vehicle'], mpc['perceived_vehicle'])
+    assert 3.0 < np.max(np.abs(washout['perceived_vehicle'][:, 1])) < 5.0
+    for _, goal, value, met in goals(rows):
+        if 'violation' in goal:
+            assert met, (goal, value)
+    # the MPC's yaw channel follows the yaw rate the washout high-passes away
+    assert mpc['axes'][5]['rms_error'] < 0.5 * washout['axes'][5]['rms_error']
+    assert rows[1]['counters']['failed'] == 0

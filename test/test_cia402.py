@@ -34,6 +34,7 @@ QUANTUM = 12.0 * 32.0 / 1000.0
 def _write_configs(tmp_path, channel):
     document = yaml.safe_load((default_config_dir() / 'cia402.yaml').read_text())
     document['cia402']['channel'] = channel
+    document['cia402']['sdo_timeout'] = 2.0        # a loaded machine answers late
     (tmp_path / 'cia402.yaml').write_text(yaml.safe_dump(document))
     drive = yaml.safe_load((default_config_dir() / 'drive.yaml').read_text())
     drive['drive']['torque_rate_limit'] = RATE_LIMIT

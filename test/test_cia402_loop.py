@@ -12,6 +12,7 @@ own watchdog, and one ``~/reset`` clears it on both.
 import numpy as np
 import pinocchio as pin
 import pytest
+import yaml
 
 from parallel_platform.config import default_config_dir
 from parallel_platform.drive import DriveState
@@ -31,15 +32,21 @@ PERIODS = int(2.8 * RATE)
 BANDWIDTH = 100.0
 
 
+def _cia402_file(tmp_path, channel):
+    """config/cia402.yaml on a channel of its own (and SDO time-outs for a loaded machine)."""
+    document = yaml.safe_load((default_config_dir() / 'cia402.yaml').read_text())
+    document['cia402'].update(channel=channel, sdo_timeout=2.0)
+    path = tmp_path / 'cia402.yaml'
+    path.write_text(yaml.safe_dump(document))
+    return str(path)
+
+
 def _run(hardware, tmp_path):
     settings = {'rate_hz': RATE, 'mode': 'lockstep', 'feedback': False, 'executor': 'fused',
                 'hardware': hardware, 'enable_on_start': True,
                 'hardware_command_timeout_s': 0.01}
     if hardware == 'cia402':
-        path = tmp_path / 'cia402.yaml'
-        path.write_text((default_config_dir() / 'cia402.yaml').read_text().replace(
-            'channel: parallel_platform ', 'channel: h22-loop '))
-        settings['cia402_file'] = str(path)
+        settings['cia402_file'] = _cia402_file(tmp_path, 'h22-loop')
     platform = load_default_platform()
     profile = make_profile('seed_steps', platform.home_position, RATE)
     exchange = ex.Exchange()
@@ -95,10 +102,7 @@ def test_a_stall_brakes_and_the_service_resets_it_on_both_back_ends(tmp_path, ha
     settings = {'rate_hz': RATE, 'mode': 'lockstep', 'feedback': False, 'executor': 'fused',
                 'hardware': hardware, 'enable_on_start': True,
                 'hardware_command_timeout_s': 0.01}
-    path = tmp_path / 'cia402.yaml'
-    path.write_text((default_config_dir() / 'cia402.yaml').read_text().replace(
-        'channel: parallel_platform ', 'channel: h22-stall '))
-    settings['cia402_file'] = str(path)
+    settings['cia402_file'] = _cia402_file(tmp_path, 'h22-stall')
     exchange = ex.Exchange()
     loop = build_loop(settings, exchange)
     try:

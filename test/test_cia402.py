@@ -7,6 +7,7 @@ with struct from the standard's layouts (CiA 301 PDO mapping entries, the CiA 40
 
 import math
 import struct
+import time
 
 import can
 import numpy as np
@@ -304,3 +305,23 @@ def test_a_stalled_writer_trips_the_drives_watchdog(rig):
     assert after[-1].state is DriveState.FAULT
     assert after[-1].fault == 'hardware_command_timeout_node1'
     assert {decode_statusword(int(word)) for word in rig.hardware.statuswords} == {'FAULT'}
+
+
+def test_leaving_with_the_drives_enabled_quick_stops_them(rig):
+    """deactivate() with drives in Operation Enabled: Quick Stop (0x02), Disable Voltage."""
+    rig.run(40)
+    assert rig.loop.output.state is DriveState.ENABLED
+    rig.drain()
+    rig.hardware.deactivate()
+    frames = rig.drain()
+    for node in NODES:
+        assert _controlwords(frames, node) == [0x02, 0x00]
+        # NMT: enter pre-operational (0x80) for this node.
+        assert (0x000, bytes([0x80, node])) in frames
+    # The drives take the frames in their own thread: wait for them, 2 s at most.
+    for _ in range(200):
+        if {drive.state for drive in rig.simulation.drives} == {'SWITCH ON DISABLED'}:
+            break
+        time.sleep(0.01)
+    assert {drive.state for drive in rig.simulation.drives} == {'SWITCH ON DISABLED'}
+    assert all(drive.brake() for drive in rig.simulation.drives)

@@ -1,5 +1,6 @@
 """Motion cueing through the whole lockstep graph: a scenario and a replayed UDP stream."""
 
+import bisect
 import json
 import os
 from pathlib import Path
@@ -144,15 +145,22 @@ def _cueing_record(record, rotations, settings, scenario):
                for stamp in range(0, window_stop, PERIOD_NS * STEPS)]
     expected = hold_between(samples, 1.0 / REFERENCE_RATE, STEPS)
     source.close()
+    # The loop host publishes the state at about 250 Hz in lockstep: each stamp takes the FK
+    # orientation of the newest state at or before it, at most 4 ms old (the cues tilt the
+    # platform by far less than 0.1 deg in that time).
+    state_stamps = sorted(rotations)
+    newest_state = {stamp: state_stamps[position - 1] for stamp, position in
+                    ((stamp, bisect.bisect_right(state_stamps, stamp)) for stamp in stamps)
+                    if position and stamp - state_stamps[position - 1] <= 4 * PERIOD_NS}
     inside = [index for index, stamp in enumerate(stamps)
-              if stamp >= window_start and stamp in measured and stamp in rotations]
+              if stamp >= window_start and stamp in measured and stamp in newest_state]
     assert len(inside) >= 0.99 * (window_stop - window_start) / PERIOD_NS
     # The node stepped its washout exactly once per reference period, in order: every command
     # of the window was computed from the very reference of the ROS-free source.
     np.testing.assert_array_equal(np.array([reference[stamps[index]] for index in inside]),
                                   np.array([expected[index].acceleration for index in inside]))
     gravity = platform_model.gravity
-    rotation = np.array([rotations[stamps[index]] for index in inside])
+    rotation = np.array([rotations[newest_state[stamps[index]]] for index in inside])
     acceleration = np.array([measured[stamps[index]][:3] for index in inside])
     platform = np.einsum('nji,nj->ni', rotation, acceleration - gravity)
     platform[:, 2] -= np.linalg.norm(gravity)

@@ -133,7 +133,8 @@ class ClosedChainPlatform:
             If the constraints are not met to ``tolerance`` [m].
         """
         model, data = self.model, self.data
-        q = np.concatenate([position, pin.Quaternion(rotation).coeffs(),
+        # Column-major: eigenpy leaks its copy of a row-major matrix (see leg_chain).
+        q = np.concatenate([position, pin.Quaternion(np.asfortranarray(rotation)).coeffs(),
                             self._last_legs if initial_legs is None else initial_legs])
         for _ in range(max_iterations):
             residual = self.constraint_residual(q)

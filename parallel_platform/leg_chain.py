@@ -207,7 +207,9 @@ class LegChain:
         # The spherical joint's parent frame from the chain itself, then the rest.
         pin.forwardKinematics(self.model, self.data, q)
         spherical = self.data.oMi[self.spherical_joint].rotation.T @ rotation
-        q[3:] = pin.Quaternion(spherical).coeffs()
+        # Column-major: eigenpy 3.13 leaks the copy it makes of a row-major matrix for
+        # Quaternion(Matrix3), about 80 bytes a call (conversions._set_pose says more).
+        q[3:] = pin.Quaternion(np.asfortranarray(spherical)).coeffs()
         return q
 
     def step(self, position, rotation, twist, acceleration):

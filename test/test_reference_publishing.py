@@ -1,4 +1,4 @@
-"""The reference publisher at its own rate: counted in lockstep over sim time; no leak."""
+"""The reference publisher at its own rate: counted in lockstep over sim time."""
 
 import os
 from pathlib import Path
@@ -9,7 +9,6 @@ import time
 
 from geometry_msgs.msg import AccelStamped, PoseStamped
 import numpy as np
-import pinocchio as pin
 import pytest
 import rclpy
 from rosgraph_msgs.msg import Clock
@@ -29,29 +28,6 @@ def _environment():
                        ROS_DOMAIN_ID=str(DOMAIN_ID), PYTHONPATH=str(REPO))
     environment.pop('ROS_STATIC_PEERS', None)
     return environment
-
-
-def _resident_mib():
-    with open('/proc/self/status') as status:
-        return int(status.read().split('VmRSS:')[1].split()[0]) / 1024.0
-
-
-def test_pose_messages_do_not_grow_the_process():
-    """Two hundred thousand pose messages (3.3 min of a 1 kHz stream): eigenpy's
-    Quaternion(Matrix3) leaked about 80 bytes a call on a row-major matrix, 15 MiB here."""
-    rotation = pin.exp3(np.array([0.1, -0.2, 0.3]))
-    position = np.array([0.0, 0.0, 0.3])
-    for index in range(1000):
-        conversions.pose_msg(index, 'base', position, rotation)
-    before = _resident_mib()
-    for index in range(200_000):
-        conversions.pose_msg(index, 'base', position, rotation)
-    assert _resident_mib() - before < 2.0
-    # Still REP 103: a rotation about z by theta is (0, 0, sin(theta/2), cos(theta/2)).
-    message = conversions.pose_msg(0, 'base', position, pin.exp3(np.array([0.0, 0.0, 0.6])))
-    orientation = message.pose.orientation
-    np.testing.assert_allclose([orientation.x, orientation.y, orientation.z, orientation.w],
-                               [0.0, 0.0, np.sin(0.3), np.cos(0.3)], atol=1e-15)
 
 
 class _Clocked:

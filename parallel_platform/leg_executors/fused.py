@@ -226,7 +226,7 @@ def _quaternions_into(rotations, out):
         out[...] = terms * (0.5 / np.sqrt(terms[:, 3]))[:, None]
         return
     for row, rotation in zip(out, rotations):
-        row[:] = pin.Quaternion(rotation).coeffs()
+        row[:] = pin.Quaternion(np.asfortranarray(rotation)).coeffs()   # no eigenpy leak
 
 
 class _LegForwardKinematics:

@@ -110,7 +110,7 @@ cueing:
       horizon_s: 1.5
       box:
         translation: [0.14, 0.14, 0.14]
-        rotation_deg: [14.0, 14.0, 14.0]
+        rotation_deg: [10.0, 10.0, 14.0]   # 5.1 deg of tilt beside the washout rotation part
       translation:
         max_velocity: [0.8, 0.8, 0.8]
         max_acceleration: [6.0, 6.0, 10.0]

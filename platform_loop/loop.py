@@ -14,6 +14,7 @@ import pinocchio as pin
 
 from parallel_platform.control import DesiredState
 from parallel_platform.drive.state import COUNTER_NAMES, DriveState
+from parallel_platform.reference_sampling import at_rest, EXTRAPOLATION_LIMIT, reference_at
 from platform_loop import exchange as ex
 from platform_loop.timing import collect_young, now_ns, sleep_until
 
@@ -39,8 +40,9 @@ class LoopSettings:
     lockstep : bool
         Lockstep (tests): periods back to back on the hardware's time; else the wall clock.
     reference_hold : float
-        How long the newest reference sample is extrapolated (its twist and acceleration)
-        before the pose it reached is held at rest [s].
+        How long the newest reference sample is carried on
+        (`parallel_platform.reference_sampling.reference_at`) before the pose it reached
+        is held at rest [s].
     bridge_timeout : float
         Real time: a ROS side silent this long is lost: controlled stop [s].
     lockstep_timeout : float
@@ -63,7 +65,7 @@ class LoopSettings:
 
     period: float
     lockstep: bool = False
-    reference_hold: float = 0.05
+    reference_hold: float = EXTRAPOLATION_LIMIT
     bridge_timeout: float = 0.5
     lockstep_timeout: float = 20.0
     lockstep_start_timeout: float = 120.0
@@ -120,27 +122,18 @@ class ControlLoop:
     def reference(self, time_s):
         """The user reference at ``time_s``: the newest sample at or before it, extrapolated."""
         origin = int(self.exchange.header[ex.H_ORIGIN_NS])
-        count, stamp_ns, values = self.exchange.read_reference(
-            origin + int(round(time_s * 1e9)))
+        now_ns = origin + int(round(time_s * 1e9))
+        count, stamp_ns, values = self.exchange.read_reference(now_ns)
         self.reference_stamp = stamp_ns
         if count == 0:
             return self.initial, np.nan
-        age = time_s - (stamp_ns - origin) * 1e-9
-        position = values[0:3]
-        rotation = pin.Quaternion(values[6], values[3], values[4], values[5]).toRotationMatrix()
-        twist, acceleration = values[7:13], values[13:19]
-        if age <= 0.0:
-            return DesiredState(position, rotation, twist, acceleration), age
-        if age <= self.settings.reference_hold:
-            h = age
-            return DesiredState(position + twist[:3] * h + 0.5 * acceleration[:3] * h * h,
-                                pin.exp3(twist[3:] * h + 0.5 * acceleration[3:] * h * h)
-                                @ rotation, twist + acceleration * h, acceleration), age
-        # A stream that stopped: the pose it reached, at rest.
-        h = self.settings.reference_hold
-        return DesiredState(position + twist[:3] * h + 0.5 * acceleration[:3] * h * h,
-                            pin.exp3(twist[3:] * h + 0.5 * acceleration[3:] * h * h)
-                            @ rotation), age
+        age = (now_ns - stamp_ns) * 1e-9       # exact in nanoseconds: 0 at a sample's stamp
+        sample = DesiredState(values[0:3], pin.Quaternion(
+            values[6], values[3], values[4], values[5]).toRotationMatrix(), values[7:13],
+            values[13:19])
+        if age < 0.0:
+            return at_rest(sample), age     # before the first sample: its pose, at rest
+        return reference_at(sample, age, self.settings.reference_hold), age
 
     def serve_requests(self, time_s):
         """Apply a service request posted since the last period, and acknowledge it."""

@@ -28,6 +28,7 @@ from parallel_platform.hardware.cia402_config import load_cia402_config
 from parallel_platform.leg_executors import build_dynamic_controller
 from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_platform
+from parallel_platform.reference_sampling import EXTRAPOLATION_LIMIT
 from parallel_platform.simulator import load_simulator_config
 from platform_loop import exchange as ex
 from platform_loop.loop import ControlLoop, LoopSettings, run_lockstep, run_realtime
@@ -98,7 +99,7 @@ def build_loop(settings, exchange):
                                  settings.get('tare_skip_s', 0.2))
     loop_settings = LoopSettings(
         period=period, lockstep=lockstep,
-        reference_hold=settings.get('reference_hold_s', 0.05),
+        reference_hold=settings.get('reference_hold_s', EXTRAPOLATION_LIMIT),
         bridge_timeout=settings.get('bridge_timeout_s', 0.5),
         lockstep_timeout=settings.get('lockstep_timeout_s', 20.0),
         true_state_every=int(settings.get('decimation', 10))

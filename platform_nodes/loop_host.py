@@ -33,6 +33,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from hinf_accel.design_file import DesignFileError, load_design
 from parallel_platform.config import ConfigError, default_config_dir
+from parallel_platform.reference_sampling import EXTRAPOLATION_LIMIT
 from platform_loop import exchange as ex
 from platform_nodes import acceleration_feedback_node, conversions, dynamics_control_node, \
     interface, motor_driver_node
@@ -75,8 +76,9 @@ PARAMETERS = (
     ParameterSpec('hardware_command_timeout_s', 0.01, 'the simulated drives\' own command '
                   'watchdog while their torque is on: they brake when the loop writes nothing '
                   'this long [s]', bounds=(0.0005, 1.0)),
-    ParameterSpec('reference_hold_s', 0.05, 'the newest reference sample is extrapolated this '
-                  'long, then its pose is held at rest [s]', bounds=(0.0, 5.0)),
+    ParameterSpec('reference_hold_s', EXTRAPOLATION_LIMIT, 'the newest reference sample is '
+                  'carried on this long (its twist and acceleration), then its pose is held at '
+                  'rest [s]', bounds=(0.0, 5.0)),
     ParameterSpec('lockstep_timeout_s', 20.0, 'lockstep: wall time to wait for a period\'s '
                   'reference sample before running on with the newest [s]',
                   bounds=(0.01, 600.0)),

@@ -25,10 +25,12 @@
 #
 # The two presets trade differently (figures: python -m platform_apps.cueing_quality):
 # the box guarantee leaves a +-0.15 m platform little translation, so a high
-# translational corner (race_car) gives sharp onset cues that lead the vehicle by
-# up to 140 deg near 2.5 rad/s (a lane change) and correlate poorly or negatively in
-# sway, while a low corner with a small clip and faster tilt (road_car) gives weak
-# onsets but follows lane changes, slaloms and sustained braking more faithfully.
+# translational corner gives sharp onset cues but leads the vehicle: at 5 rad/s it
+# leads a lane change (2.5 rad/s) by 149 deg, against the vehicle, and the tilt, held
+# to 3 deg/s, lags it and cannot make up for that (race_car's sway correlated -0.43).
+# A sway corner has to lead a lane change by less than 90 deg (test_cueing_presets):
+# race_car keeps the high corner in surge and heave (braking and kerb onsets) and
+# takes a low one with a small clip in sway; road_car is low-corner throughout.
 #
 # Allowed ranges (a value outside is refused, naming the field): scale 0-2,
 # input_limit 0-30 m/s^2, washout_frequency 0.1-50 rad/s, damping_ratio 0.3-3,
@@ -62,15 +64,15 @@ cueing:
       workspace:
         crank_angle_margin_deg: 3.0
         max_condition: 20.0
-    race_car:              # onset-oriented: strong transient jolts from a high-corner
-                           # translation (phase-advanced: lower correlation), more tilt
+    race_car:              # onset-oriented: strong surge and heave jolts from a high
+                           # corner, sway low-corner (in phase with lane changes), more tilt
       translation:
         scale: [0.6, 0.6, 0.6]
-        input_limit: [2.8, 2.8, 3.5]
+        input_limit: [2.8, 0.13, 3.5]
         order: 3
-        washout_frequency: [5.0, 5.0, 6.0]
+        washout_frequency: [5.0, 1.0, 6.0]
         damping_ratio: 1.0
-        return_frequency: [1.0, 1.0, 1.0]
+        return_frequency: [1.0, 0.3, 1.0]
       rotation:
         scale: [0.6, 0.6, 0.3]
         input_limit_deg: [15.0, 15.0, 20.0]
@@ -80,7 +82,7 @@ cueing:
       tilt:
         enabled: true
         scale: [0.8, 0.8]
-        frequency: 2.5
+        frequency: 6.0
         max_tilt_deg: 8.0
         rate_limit_deg: 3.0
       workspace:

@@ -24,6 +24,7 @@
   <exec_depend>python3-control-pip</exec_depend>
   <exec_depend>python3-slycot-pip</exec_depend>
   <exec_depend>python3-rerun-sdk-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -20,6 +20,33 @@ def default_design_path():
     return Path(default_config_dir()) / 'acceleration_feedback.yaml'
 
 
+def design_path_for_rate(rate, config_dir=None):
+    """The design file for a control rate: ``acceleration_feedback_<rate>hz.yaml`` if there is one.
+
+    Parameters
+    ----------
+    rate : float
+        Control rate [Hz].
+    config_dir : str or os.PathLike, optional
+        Folder of the design files (the config folder by default).
+
+    Returns
+    -------
+    pathlib.Path
+        The per-rate file (e.g. ``acceleration_feedback_500hz.yaml``) when it
+        exists, else ``acceleration_feedback.yaml``; whichever it is, its
+        ``dt`` must still match the rate.
+    """
+    folder = Path(config_dir) if config_dir is not None else Path(default_config_dir())
+    per_rate = folder / rate_design_name(rate)
+    return per_rate if per_rate.is_file() else folder / 'acceleration_feedback.yaml'
+
+
+def rate_design_name(rate):
+    """File name of the design for ``rate`` [Hz]: ``acceleration_feedback_500hz.yaml``."""
+    return f'acceleration_feedback_{float(rate):g}hz.yaml'
+
+
 class DesignFileError(ValueError):
     """A design file is malformed; the message names the offending field."""
 

@@ -205,6 +205,26 @@ def design_from_log(path, options=PLATFORM_DESIGN_OPTIONS, spec=DEFAULT_SPEC, pr
         new controller in place, and design again from that log).
     """
     log = load_log(path)
+    return design_from_record(log, {'log': str(path), 'log_sha256': log.sha256}, options, spec,
+                              progress)
+
+
+def design_from_record(log, source, options=PLATFORM_DESIGN_OPTIONS, spec=DEFAULT_SPEC,
+                       progress=None):
+    """`design_from_log` on a `LogRecord` read by any route (a log file, a rosbag2 bag).
+
+    Parameters
+    ----------
+    log : LogRecord
+    source : dict
+        Provenance written to the design file (the file and its digest).
+    options, spec, progress
+        As `design_from_log`.
+
+    Returns
+    -------
+    hinf_accel.iteration.IterationResult
+    """
     records = [log.record(axis) for axis in range(len(AXIS_NAMES))]
     designs, failures = design_axes(records, log.dt, [options] * len(AXIS_NAMES), progress)
     identifications = identify_axes(records, log.dt)
@@ -219,6 +239,5 @@ def design_from_log(path, options=PLATFORM_DESIGN_OPTIONS, spec=DEFAULT_SPEC, pr
     return IterationResult(rounds=(round_result,), stages=stages,
                            stage_rounds=tuple((0,) if d is not None else () for d in designs),
                            satisfied=False, verified=False, spec=spec,
-                           cross_coupling=log.cross_coupling(),
-                           source={'log': str(path), 'log_sha256': log.sha256},
+                           cross_coupling=log.cross_coupling(), source=dict(source),
                            compensator=stage_compensator(stages))

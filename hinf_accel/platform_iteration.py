@@ -74,6 +74,8 @@ class SingleAxisExperiments:
         self.plant = plant
         self.settings = settings
         self.jobs = jobs
+        # The same segment in seconds (the same bins) at any rate.
+        self.nperseg = max(256, int(round(TRACKING_NPERSEG * 1e-3 / plant.dt)))
         self.source = {'plant': 'parallel_platform simulator (config/simulator.yaml, '
                                 'config/dynamic_control.yaml)',
                        'plant_settings': dataclasses.asdict(plant.settings),

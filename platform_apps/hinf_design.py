@@ -23,7 +23,9 @@ EPILOG = """commands:
   design    one design (no verification) from --from-log FILE, the log of a
             real platform (format: hinf_accel.design_logs.load_log), or from a
             fresh identification of the simulated platform
-  --from-log FILE without a command means design --from-log FILE.
+  --from-log FILE without a command means design --from-log FILE, and
+            --from-bag DIR the same from a rosbag2 recording of the graph
+            (platform_bringup --bag) of an identification run.
 
 files: the design file (--config, default config/acceleration_feedback.yaml:
   the versioned file the run-time compensator and the ROS node load with
@@ -48,6 +50,10 @@ def _parser():
     parser.add_argument('--from-log', type=Path, metavar='FILE',
                         help='design from a logged record (.npz or .csv: time, reference '
                              'accel x6, measured accel x6[, axis]) instead of the simulator')
+    parser.add_argument('--from-bag', type=Path, metavar='DIR',
+                        help='design from a rosbag2 recording of an identification run '
+                             '(platform_bringup --bag): /platform/accel_command and '
+                             '/platform/measured_accel; the settings scaled to its rate')
     parser.add_argument('--out', type=Path, default=Path('out') / 'hinf_design',
                         help='report folder (default: out/hinf_design)')
     parser.add_argument('--config', type=Path, default=None,
@@ -57,11 +63,15 @@ def _parser():
     parser.add_argument('--duration', type=float, default=None,
                         help='record length per axis and round, s (default 8)')
     parser.add_argument('--spec', type=float, default=None,
-                        help='largest allowed max |H - G_D| over 1-150 rad/s (default 0.25)')
+                        help='largest allowed max |H - G_D| over 1-150 rad/s (default 0.25; '
+                             'the band scaled with --rate-hz below 1 kHz)')
     parser.add_argument('--rate-hz', type=float, default=None,
                         help='control (and IMU) rate of the simulated platform [Hz] (default: '
-                             'config/dynamic_control.yaml, 1000); the graph loads a design '
-                             'made for its own rate')
+                             'config/dynamic_control.yaml, 1000); below 1 kHz the chips, G_D, '
+                             'the fixed filters and the spec band scale with it '
+                             '(hinf_accel.rates); the design goes to '
+                             'config/acceleration_feedback_<rate>hz.yaml, which the graph loads '
+                             'at that rate')
     parser.add_argument('--jobs', type=int, default=None,
                         help='experiments in parallel processes (default: up to 2 by CPU)')
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG report')
@@ -99,7 +109,7 @@ def _write_outputs(result, arguments, experiments=None):
     from hinf_accel.design_result import save_result
     from platform_apps import design_report as report
 
-    config = arguments.config or default_design_path()
+    config = arguments.config or _design_path(arguments.rate_hz) or default_design_path()
     if any(result.stages):
         save_result(config, result)
         written = [config]
@@ -115,6 +125,17 @@ def _write_outputs(result, arguments, experiments=None):
     return written
 
 
+def _design_path(rate):
+    """``config/acceleration_feedback_<rate>hz.yaml`` for a rate other than the configured one."""
+    if rate is None:
+        return None
+    from hinf_accel.design_file import default_design_path, rate_design_name
+    from parallel_platform.control_config import load_default_dynamic_control_config
+    if abs(rate - load_default_dynamic_control_config().rate) < 1e-9 * rate:
+        return None
+    return default_design_path().parent / rate_design_name(rate)
+
+
 def _coupling_text(coupling):
     from parallel_platform.model import AXIS_NAMES
 
@@ -128,13 +149,13 @@ def _coupling_text(coupling):
 
 
 def _run_identify(arguments, settings, jobs, quiet):
-    from hinf_accel import identification, platform_plant
+    from hinf_accel import identification
     from hinf_accel.design_logs import save_log
     from hinf_accel.platform_iteration import SingleAxisExperiments
     from platform_apps import design_report as report
     from parallel_platform.model import AXIS_NAMES
 
-    plant = platform_plant.SimulatedPlatformPlant()
+    plant = _plant(arguments.rate_hz)
     progress = _Progress(len(AXIS_NAMES), quiet)
     try:
         measurement = SingleAxisExperiments(plant, settings, jobs).measure(progress=progress)
@@ -184,9 +205,14 @@ def _plant(rate):
 def main(argv=None):
     """Entry point of ``hinf_design``; returns the exit status."""
     arguments = _parser().parse_args(argv)
-    command = arguments.command or ('design' if arguments.from_log else 'iterate')
-    if arguments.from_log is not None and command != 'design':
-        print('hinf_design: --from-log goes with the design command', file=sys.stderr)
+    recorded = arguments.from_log or arguments.from_bag
+    command = arguments.command or ('design' if recorded else 'iterate')
+    if recorded is not None and command != 'design':
+        print('hinf_design: --from-log and --from-bag go with the design command',
+              file=sys.stderr)
+        return 2
+    if arguments.from_log is not None and arguments.from_bag is not None:
+        print('hinf_design: give --from-log or --from-bag, not both', file=sys.stderr)
         return 2
     if arguments.rate_hz is not None and not 100.0 <= arguments.rate_hz <= 2000.0:
         print('hinf_design: --rate-hz must be in [100, 2000] and divide the simulator rate',
@@ -198,7 +224,8 @@ def main(argv=None):
 
     import dataclasses
 
-    from hinf_accel import design_logs, platform_iteration
+    from hinf_accel import design_logs, platform_iteration, rates
+    from hinf_accel.design import PLATFORM_DESIGN_OPTIONS
     from hinf_accel.design_result import summary_table
     from hinf_accel.iteration import DEFAULT_SPEC
 
@@ -208,6 +235,9 @@ def main(argv=None):
     spec = DEFAULT_SPEC
     if arguments.spec is not None:
         spec = dataclasses.replace(spec, max_tracking_error=arguments.spec)
+    options = PLATFORM_DESIGN_OPTIONS
+    if arguments.rate_hz is not None:
+        settings, spec, options = rates.scaled_settings(arguments.rate_hz, settings, spec, options)
     jobs = arguments.jobs or _default_jobs()
     quiet = arguments.quiet
 
@@ -215,7 +245,22 @@ def main(argv=None):
         return _run_identify(arguments, settings, jobs, quiet)
 
     experiments = None
-    if command == 'design' and arguments.from_log is not None:
+    if command == 'design' and arguments.from_bag is not None:
+        from hinf_accel import bags
+        progress = _Progress(6, quiet)
+        try:
+            log = bags.identification_log(arguments.from_bag)
+            _, spec, options = rates.scaled_settings(1.0 / log.dt, settings, spec,
+                                                     PLATFORM_DESIGN_OPTIONS)
+            result = design_logs.design_from_record(
+                log, {'bag': str(arguments.from_bag), 'bag_sha256': log.sha256}, options, spec,
+                progress)
+        except (OSError, bags.BagError) as error:
+            print(f'hinf_design: {error}', file=sys.stderr)
+            return 2
+        finally:
+            progress.close()
+    elif command == 'design' and arguments.from_log is not None:
         progress = _Progress(6, quiet)
         try:
             result = design_logs.design_from_log(arguments.from_log, spec=spec,
@@ -234,7 +279,7 @@ def main(argv=None):
         try:
             result = platform_iteration.iterate_on_platform(
                 _plant(arguments.rate_hz), rounds=rounds, spec=spec, settings=settings,
-                jobs=jobs, progress=progress, verify=verify)
+                options=options, jobs=jobs, progress=progress, verify=verify)
         except ReferenceRejected as error:
             print(f'hinf_design: under dynamic control alone an experiment left the '
                   f'workspace ({error}); lower the excitation amplitudes', file=sys.stderr)

@@ -55,7 +55,7 @@ def design_stability(design, plant=None):
     return full_loop.assemble(parts, stages), full_loop.loop_margins(parts, stages)
 
 
-def stability_table(loop, margins, rate):
+def stability_table(loop, margins, rate, designed=None):
     """Markdown table of the margins and a line on the poles.
 
     Parameters
@@ -64,6 +64,8 @@ def stability_table(loop, margins, rate):
     margins : hinf_accel.full_loop.LoopMargins
     rate : float
         Control rate [Hz], for the heading.
+    designed : sequence of bool, optional
+        Per axis, whether it has a compensator (those without say so).
 
     Returns
     -------
@@ -72,6 +74,9 @@ def stability_table(loop, margins, rate):
     lines = ['| axis (the others closed) | gain margin | phase margin | crossover [rad/s] '
              '| disk margin |', '| --- | ---: | ---: | ---: | ---: |']
     for index, name in enumerate(AXIS_NAMES):
+        if designed is not None and not designed[index]:
+            lines.append(f'| {name} | no compensator | | | |')
+            continue
         gain = margins.gain_margin[index]
         lines.append(f'| {name} | {gain:.2f} ({20.0 * np.log10(gain):.1f} dB) '
                      f'| {margins.phase_margin[index]:.1f} deg '
@@ -102,7 +107,7 @@ def main(argv=None):
         print(f'loop_stability: {error}', file=sys.stderr)
         return 2
     loop, margins = design_stability(design)
-    print(stability_table(loop, margins, 1.0 / design.dt))
+    print(stability_table(loop, margins, 1.0 / design.dt, [bool(chain) for chain in design.axes]))
     return 0 if loop.spectral_radius < 1.0 else 1
 
 

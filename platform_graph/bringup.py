@@ -102,6 +102,10 @@ def parser():
     result.add_argument('--record-npz', default='',
                         help='write the recorded reference (per command stamp) and measured '
                         'acceleration (per IMU stamp) here')
+    result.add_argument('--bag', default='',
+                        help='record every topic of the graph to this rosbag2 folder (new)')
+    result.add_argument('--bag-storage', choices=('mcap', 'sqlite3'), default='mcap',
+                        help='storage of --bag (default: mcap)')
     result.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})')
     result.add_argument('--rt-priority', type=int, default=None,
@@ -352,7 +356,7 @@ def run(arguments):
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from hinf_accel.design_file import load_design
+    from hinf_accel.design_file import design_path_for_rate, load_design
     from platform_graph import summary
     from platform_graph.monitor import GraphMonitor
 
@@ -364,8 +368,7 @@ def run(arguments):
     with_feedback = arguments.feedback != 'none'
     bandwidth = 100.0
     if with_feedback:
-        design_path = (arguments.design_file
-                       or default_config_dir() / 'acceleration_feedback.yaml')
+        design_path = arguments.design_file or design_path_for_rate(arguments.rate_hz)
         heave_stages = load_design(design_path).axes[HEAVE]
         if heave_stages:
             bandwidth = float(heave_stages[-1].raw['desired_bandwidth'])
@@ -380,7 +383,11 @@ def run(arguments):
 
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
-    monitor = GraphMonitor(lockstep, context)
+    bag = None
+    if arguments.bag:
+        from hinf_accel.bags import BagWriter
+        bag = BagWriter(arguments.bag, arguments.bag_storage)
+    monitor = GraphMonitor(lockstep, context, bag)
     executor = EventsExecutor(context=context)
     executor.add_node(monitor)
     stop_spin = threading.Event()
@@ -405,7 +412,7 @@ def run(arguments):
                 continue
             extra = []
             if name == 'platform_simulator' and lockstep:
-                extra = _lockstep_gates([other for other, _ in nodes])
+                extra = _lockstep_gates([other for other, _ in nodes], bool(arguments.bag))
             graph.start(name, module, node_arguments(name, arguments) + extra)
         _wait(lambda: monitor.diagnostic(ready) is not None, 120.0, graph,
               'the graph to come up')
@@ -497,24 +504,28 @@ def run(arguments):
         monitor.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=context)
+        if bag is not None:
+            bag.close()
         bad = {name: code for name, code in codes.items() if code not in (0, None)}
         if bad:
             raise RuntimeError(f'nodes exited with {bad}')
 
 
-def _lockstep_gates(names):
+def _lockstep_gates(names, recording=False):
     """The simulator's start gates: every node has subscribed, i.e. finished its start-up.
 
     Each node subscribes to its inputs at the end of its construction (the controller
     after its executor trial, which can take seconds), so subscription counts say
     when the graph is ready; ``/clock`` counts one per node on sim time, the monitor's
-    and the reference publisher's own.
+    and the reference publisher's own; a monitor recording a bag (`recording`) adds
+    one to each stream.
     """
     on_clock = [name for name in names if name != 'platform_simulator']
-    clock = len(on_clock) + 1 + int('driving_simulator' in names)
+    clock = len(on_clock) + 1 + int('driving_simulator' in names) + int(recording)
     joint_states = sum(name in names for name in ('dynamics_control', 'motor_driver',
-                                                  'rerun_logger'))
-    imu = sum(name in names for name in ('acceleration_feedback', 'rerun_logger'))
+                                                  'rerun_logger')) + int(recording)
+    imu = sum(name in names for name in ('acceleration_feedback', 'rerun_logger')) \
+        + int(recording)
     return ['-p', f'clock_subscribers:={clock}', '-p', f'joint_state_subscribers:={joint_states}',
             '-p', f'imu_subscribers:={imu}']
 
@@ -580,6 +591,9 @@ def main(argv=None):
         except ConfigError as error:
             print(f'platform_bringup: {error}', file=sys.stderr)
             return 2
+    if arguments.bag and Path(arguments.bag).exists():
+        print(f'platform_bringup: --bag: {arguments.bag} exists already', file=sys.stderr)
+        return 2
     try:
         result = run(arguments)
     except RuntimeError as error:

@@ -11,7 +11,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_srvs.srv import SetBool
 
-from hinf_accel.design_file import DesignFileError, load_design
+from hinf_accel.design_file import DesignFileError, design_path_for_rate, load_design
 from parallel_platform.config import default_config_dir
 from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_platform
@@ -28,6 +28,7 @@ PARAMETERS = (
     ParameterSpec('rate_hz', control_rate_hz, 'control rate [Hz]; the design file must be '
                   'made for it', bounds=(50.0, 2000.0)),
     ParameterSpec('design_file', '', 'design YAML written by hinf_design; empty: '
+                  'config/acceleration_feedback_<rate_hz>hz.yaml if there is one, else '
                   'config/acceleration_feedback.yaml'),
     ParameterSpec('platform_file', '', 'platform YAML; empty: config/platform.yaml'),
     ParameterSpec('imu_file', '', 'YAML with the IMU mounting (simulator.imu.mounting); '
@@ -71,7 +72,7 @@ class AccelerationFeedbackNode(Node):
         config_dir = default_config_dir()
         rate = values['rate_hz']
         self.period_ns = int(round(1e9 / rate))
-        design_path = Path(values['design_file'] or config_dir / 'acceleration_feedback.yaml')
+        design_path = Path(values['design_file'] or design_path_for_rate(rate, config_dir))
         try:
             design = load_design(design_path)
         except (OSError, DesignFileError) as error:

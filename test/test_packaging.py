@@ -77,7 +77,8 @@ ROSDEP_KEYS = {
     'launch': 'launch', 'launch_ros': 'launch_ros', 'matplotlib': 'python3-matplotlib',
     'nav_msgs': 'nav_msgs', 'numpy': 'python3-numpy', 'pinocchio': 'pinocchio',
     'rcl_interfaces': 'rcl_interfaces', 'rclpy': 'rclpy', 'rerun': 'python3-rerun-sdk-pip',
-    'rerun_cli': 'python3-rerun-sdk-pip', 'rosgraph_msgs': 'rosgraph_msgs',
+    'rerun_cli': 'python3-rerun-sdk-pip', 'rosbags': 'python3-rosbags-pip',
+    'rosgraph_msgs': 'rosgraph_msgs',
     'scipy': 'python3-scipy', 'sensor_msgs': 'sensor_msgs', 'std_msgs': 'std_msgs',
     'std_srvs': 'std_srvs', 'tqdm': 'python3-tqdm', 'yaml': 'python3-yaml',
 }

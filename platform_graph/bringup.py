@@ -102,10 +102,8 @@ def parser():
     result.add_argument('--record-npz', default='',
                         help='write the recorded reference (per command stamp) and measured '
                         'acceleration (per IMU stamp) here')
-    result.add_argument('--bag', default='',
-                        help='record every topic of the graph to this rosbag2 folder (new)')
-    result.add_argument('--bag-storage', choices=('mcap', 'sqlite3'), default='mcap',
-                        help='storage of --bag (default: mcap)')
+    result.add_argument('--bag', default='', help='record every topic to this new rosbag2 folder')
+    result.add_argument('--bag-storage', choices=('mcap', 'sqlite3'), default='mcap')
     result.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})')
     result.add_argument('--rt-priority', type=int, default=None,
@@ -356,7 +354,7 @@ def run(arguments):
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from hinf_accel.design_file import design_path_for_rate, load_design
+    from hinf_accel.design_file import load_design
     from platform_graph import summary
     from platform_graph.monitor import GraphMonitor
 
@@ -368,8 +366,7 @@ def run(arguments):
     with_feedback = arguments.feedback != 'none'
     bandwidth = 100.0
     if with_feedback:
-        design_path = arguments.design_file or design_path_for_rate(arguments.rate_hz)
-        heave_stages = load_design(design_path).axes[HEAVE]
+        heave_stages = load_design(arguments.design_file).axes[HEAVE]
         if heave_stages:
             bandwidth = float(heave_stages[-1].raw['desired_bandwidth'])
     period = 1.0 / arguments.rate_hz
@@ -383,11 +380,7 @@ def run(arguments):
 
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
-    bag = None
-    if arguments.bag:
-        from hinf_accel.bags import BagWriter
-        bag = BagWriter(arguments.bag, arguments.bag_storage)
-    monitor = GraphMonitor(lockstep, context, bag)
+    monitor = GraphMonitor(lockstep, context, arguments.bag, arguments.bag_storage)
     executor = EventsExecutor(context=context)
     executor.add_node(monitor)
     stop_spin = threading.Event()
@@ -504,8 +497,6 @@ def run(arguments):
         monitor.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=context)
-        if bag is not None:
-            bag.close()
         bad = {name: code for name, code in codes.items() if code not in (0, None)}
         if bad:
             raise RuntimeError(f'nodes exited with {bad}')
@@ -514,18 +505,16 @@ def run(arguments):
 def _lockstep_gates(names, recording=False):
     """The simulator's start gates: every node has subscribed, i.e. finished its start-up.
 
-    Each node subscribes to its inputs at the end of its construction (the controller
-    after its executor trial, which can take seconds), so subscription counts say
-    when the graph is ready; ``/clock`` counts one per node on sim time, the monitor's
-    and the reference publisher's own; a monitor recording a bag (`recording`) adds
-    one to each stream.
+    Each node subscribes to its inputs at the end of its construction (the controller after its
+    executor trial, which can take seconds), so subscription counts say when the graph is ready;
+    ``/clock`` counts one per node on sim time, the monitor's and the reference publisher's own;
+    a monitor `recording` a bag adds one to each.
     """
     on_clock = [name for name in names if name != 'platform_simulator']
-    clock = len(on_clock) + 1 + int('driving_simulator' in names) + int(recording)
-    joint_states = sum(name in names for name in ('dynamics_control', 'motor_driver',
-                                                  'rerun_logger')) + int(recording)
-    imu = sum(name in names for name in ('acceleration_feedback', 'rerun_logger')) \
-        + int(recording)
+    clock = len(on_clock) + 1 + int('driving_simulator' in names) + recording
+    joint_states = recording + sum(name in names for name in ('dynamics_control', 'motor_driver',
+                                                              'rerun_logger'))
+    imu = recording + sum(name in names for name in ('acceleration_feedback', 'rerun_logger'))
     return ['-p', f'clock_subscribers:={clock}', '-p', f'joint_state_subscribers:={joint_states}',
             '-p', f'imu_subscribers:={imu}']
 
@@ -591,12 +580,12 @@ def main(argv=None):
         except ConfigError as error:
             print(f'platform_bringup: {error}', file=sys.stderr)
             return 2
-    if arguments.bag and Path(arguments.bag).exists():
-        print(f'platform_bringup: --bag: {arguments.bag} exists already', file=sys.stderr)
-        return 2
+    if arguments.feedback != 'none' and not arguments.design_file:   # the one for the rate
+        from hinf_accel.design_file import design_path_for_rate
+        arguments.design_file = str(design_path_for_rate(arguments.rate_hz))
     try:
         result = run(arguments)
-    except RuntimeError as error:
+    except (RuntimeError, ValueError) as error:     # ValueError: e.g. a bag that exists
         print(f'platform_bringup: {error}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -52,7 +52,7 @@ def recording_qos(topic, lockstep):
 class GraphMonitor(Node):
     """Keeps the user reference per command, the measured acceleration and the diagnostics."""
 
-    def __init__(self, lockstep, context=None, bag=None):
+    def __init__(self, lockstep, context=None, bag_path='', bag_storage='mcap'):
         super().__init__('graph_monitor', context=context,
                          parameter_overrides=[Parameter('use_sim_time', value=bool(lockstep))])
         self.lock = threading.Lock()
@@ -68,14 +68,22 @@ class GraphMonitor(Node):
                                  10)
         self.feedback_client = self.create_client(SetBool, '/acceleration_feedback/set_enabled')
         self.enable_client = self.create_client(SetBool, '/motor_driver/enable')
-        self.bag = bag
-        if bag is not None:
+        self.bag = None
+        if bag_path:
+            from hinf_accel.bags import BagWriter
+            self.bag = bag = BagWriter(bag_path, bag_storage)
             for topic, message_class in RECORDED_TOPICS:
                 if topic == '/clock' and not lockstep:
                     continue
                 bag.add_topic(topic, message_type_name(message_class))
                 self.create_subscription(message_class, topic, self._record(topic),
                                          recording_qos(topic, lockstep), raw=True)
+
+    def destroy_node(self):
+        """Also finish the bag."""
+        super().destroy_node()
+        if self.bag is not None:
+            self.bag.close()
 
     def _record(self, topic):
         def callback(data):

@@ -102,8 +102,7 @@ def parser():
     result.add_argument('--record-npz', default='',
                         help='write the recorded reference (per command stamp) and measured '
                         'acceleration (per IMU stamp) here')
-    result.add_argument('--bag', default='', help='record every topic to this new rosbag2 folder')
-    result.add_argument('--bag-storage', choices=('mcap', 'sqlite3'), default='mcap')
+    result.add_argument('--bag', default='', help='record every topic to this new rosbag2 (MCAP)')
     result.add_argument('--domain-id', type=int, default=None,
                         help=f'ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or {DEFAULT_DOMAIN_ID})')
     result.add_argument('--rt-priority', type=int, default=None,
@@ -354,7 +353,7 @@ def run(arguments):
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from hinf_accel.design_file import load_design
+    from hinf_accel.design_file import design_path_for_rate, load_design
     from platform_graph import summary
     from platform_graph.monitor import GraphMonitor
 
@@ -365,7 +364,9 @@ def run(arguments):
     lockstep = arguments.mode == 'lockstep'
     with_feedback = arguments.feedback != 'none'
     bandwidth = 100.0
-    if with_feedback:
+    if with_feedback:      # the rate's own design unless one is named
+        arguments.design_file = (arguments.design_file
+                                 or str(design_path_for_rate(arguments.rate_hz)))
         heave_stages = load_design(arguments.design_file).axes[HEAVE]
         if heave_stages:
             bandwidth = float(heave_stages[-1].raw['desired_bandwidth'])
@@ -380,7 +381,7 @@ def run(arguments):
 
     context = rclpy.Context()
     rclpy.init(context=context, args=[])
-    monitor = GraphMonitor(lockstep, context, arguments.bag, arguments.bag_storage)
+    monitor = GraphMonitor(lockstep, context, arguments.bag)
     executor = EventsExecutor(context=context)
     executor.add_node(monitor)
     stop_spin = threading.Event()
@@ -580,9 +581,6 @@ def main(argv=None):
         except ConfigError as error:
             print(f'platform_bringup: {error}', file=sys.stderr)
             return 2
-    if arguments.feedback != 'none' and not arguments.design_file:   # the one for the rate
-        from hinf_accel.design_file import design_path_for_rate
-        arguments.design_file = str(design_path_for_rate(arguments.rate_hz))
     try:
         result = run(arguments)
     except (RuntimeError, ValueError) as error:     # ValueError: e.g. a bag that exists

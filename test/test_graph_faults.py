@@ -61,7 +61,7 @@ PEAK_SPEED_INTO_PROFILE = 0.645
 REST_STATES = ('parked', 'braked', 'fault')
 #: The line each node logs at the end of its start-up.
 READY_MARKERS = {'motor_driver': 'drive disabled', 'dynamics_control': ']: lockstep at',
-                 'acceleration_feedback': 'lockstep at', 'driving_simulator': 'Hz from t ='}
+                 'acceleration_feedback': 'lockstep at', 'driving_simulator': ' from t = '}
 
 _SPEC = importlib.util.spec_from_file_location('fault_table', REPO / 'bench' / 'fault_table.py')
 fault_table = importlib.util.module_from_spec(_SPEC)

@@ -31,7 +31,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
-from hinf_accel.design_file import DesignFileError, load_design
+from hinf_accel.design_file import DesignFileError, design_path_for_rate, load_design
 from parallel_platform.config import ConfigError, default_config_dir
 from parallel_platform.reference_sampling import EXTRAPOLATION_LIMIT
 from platform_loop import exchange as ex
@@ -127,7 +127,8 @@ class LoopHost:
         self.with_feedback = control_values['acceleration_source'] == 'feedback'
         if self.with_feedback:
             design_path = Path(feedback_values['design_file']
-                               or default_config_dir() / 'acceleration_feedback.yaml')
+                               or design_path_for_rate(rate, default_config_dir()))
+            feedback_values['design_file'] = str(design_path)
             try:
                 design = load_design(design_path)
             except (OSError, DesignFileError) as error:

@@ -51,6 +51,12 @@ class LoopParts:
         IMU position in the endplate frame [m].
     anchor_frequency : float
         Anchor pull of the integrated pose reference [rad/s].
+    complement_frequency : float
+        Corner of the complementary measurement
+        (`hinf_accel.acceleration_loop.AccelerationLoop`) [rad/s].
+    pose_per_angle : numpy.ndarray, shape (6, 6)
+        Forward kinematics about rest: the pose increment (position, rotation
+        vector) per encoder angle, the inverse of the actuator Jacobian.
     period : float
         Control period [s].
     """
@@ -69,6 +75,8 @@ class LoopParts:
     gyro_denominator: np.ndarray
     lever: np.ndarray
     anchor_frequency: float
+    complement_frequency: float
+    pose_per_angle: np.ndarray
     period: float
 
 
@@ -79,10 +87,13 @@ class FullLoop:
     Attributes
     ----------
     system : control.StateSpace
-        Discrete, inputs the user reference ``r`` (6) then the injected
-        commands of the broken axes; outputs the measurement the compensator
-        receives (6), the command the compensators compute (6) and the true
-        endplate acceleration (6) [m/s^2, rad/s^2].
+        Discrete, inputs the user reference ``r`` (6), the injected
+        measurements of the broken axes, and with ``with_bias`` an
+        accelerometer bias (3, base-frame axes); outputs the measurement ``y``
+        (6), the command the compensators compute (6), the true endplate
+        acceleration (6) [m/s^2, rad/s^2], the complementary measurement
+        ``y'`` the compensators receive (6), the true endplate pose from rest
+        (6) and the forward-kinematics pose of the encoders (6) [m, rad].
     loop_states : int
         The first ``loop_states`` states are the loop; the rest integrate the
         user reference for the anchor, driven by ``r`` alone (poles at 1, no
@@ -116,9 +127,11 @@ class FullLoop:
         """
         count, broken = self.loop_states, list(self.broken)
         system = self.system
-        return control.ss(system.A[:count, :count], system.B[:count, AXES:],
-                          -system.C[:AXES][broken][:, :count],
-                          -system.D[:AXES][broken][:, AXES:], system.dt)
+        injected = slice(AXES, AXES + len(broken))
+        sensed = slice(3 * AXES, 4 * AXES)
+        return control.ss(system.A[:count, :count], system.B[:count, injected],
+                          -system.C[sensed][broken][:, :count],
+                          -system.D[sensed][broken][:, injected], system.dt)
 
 
 def _plant_per_period(simulator, linear, period):
@@ -269,7 +282,9 @@ def loop_parts(plant, position=None, rotation=None, step=1e-7):
                      gains['previous'], gains['pose'], gains['twist'], gains['acceleration'],
                      float(gyro.period), np.asarray(gyro.b, dtype=float),
                      np.asarray(gyro.a, dtype=float), linear_lever(simulator),
-                     float(plant.settings.anchor_frequency), float(period))
+                     float(plant.settings.anchor_frequency),
+                     float(plant.settings.complement_frequency),
+                     np.linalg.inv(linear.actuator_jacobian), float(period))
 
 
 class _Layout:
@@ -289,11 +304,12 @@ class _Layout:
         return selector
 
 
-def assemble(parts, stages_per_axis=None, broken=()):
+def assemble(parts, stages_per_axis=None, broken=(), with_bias=False):
     """Close the linearised loop with the compensators as `SimulatedPlatformPlant` runs it.
 
     Period ``k``: ``r' = r + alpha`` (the anchor of the integrated command
-    towards the integrated user reference), ``u = K_hat(r', y_k)`` per axis
+    towards the integrated user reference), ``u = K_hat(r', y'_k)`` per axis, ``y'``
+    the complementary measurement (``y`` less ``y - u`` low-passed)
     (outer stages first, each one's command the reference of the next),
     the controller's torque from the encoders of ``t_k`` and ``t_k-1`` and
     the integrated command; ``y_k+1`` is the IMU sample of period ``k``
@@ -307,7 +323,10 @@ def assemble(parts, stages_per_axis=None, broken=()):
         Per axis, the stages innermost first (`DesignFile.axes`' ``discrete``);
         without, every axis passes its reference through (dynamic control alone).
     broken : sequence of int
-        Axes whose command is an input instead of the compensator's (for `loop_margins`).
+        Axes whose measurement ``y'`` is an input instead of the loop's (for `loop_margins`).
+    with_bias : bool
+        Add an accelerometer bias input (after the injected ones), as the
+        tare leaves it.
 
     Returns
     -------
@@ -321,20 +340,30 @@ def assemble(parts, stages_per_axis=None, broken=()):
                 raise ValueError(f'a compensator stage made for dt={stage.dt} in a loop '
                                  f'of dt={parts.period}')
     broken = tuple(int(axis) for axis in broken)
+    complement = AXES if parts.complement_frequency > 0.0 else 0
     layout = _Layout([('plant', parts.plant_state.shape[0]), ('previous_angles', AXES),
                       ('measured', AXES), ('gyro_previous', 3), ('gyro_filter', 6),
+                      ('bias', complement), ('previous_command', complement),
                       ('compensator', sum(map(sum, orders))), ('commanded', 12), ('user', 12),
-                      ('reference', AXES), ('injected', len(broken))])
+                      ('reference', AXES), ('injected', len(broken)),
+                      ('accelerometer_bias', 3 if with_bias else 0)])
     select = layout.select
     h, anchor = parts.period, parts.anchor_frequency
     plant = select('plant')
     commanded, user, reference = select('commanded'), select('user'), select('reference')
     measured = select('measured')
+    # The complementary measurement: b <- b + g (y - u_k-1 - b), y' = y - b.
+    gain = 1.0 - np.exp(-parts.complement_frequency * h)
+    if complement:
+        bias = select('bias') + gain * (measured - select('previous_command') - select('bias'))
+    else:
+        bias = np.zeros_like(measured)
+    complementary = measured - bias
     alpha = (anchor ** 2 * (user[:AXES] - commanded[:AXES])
              + 2.0 * anchor * (user[AXES:] - commanded[AXES:]))
     loop_reference = reference + alpha
     injected = select('injected')
-    sensed = measured.copy()
+    sensed = complementary.copy()
     for index, axis in enumerate(broken):
         sensed[axis] = injected[index]
     compensator = select('compensator')
@@ -366,19 +395,23 @@ def assemble(parts, stages_per_axis=None, broken=()):
     following['gyro_filter'] = np.vstack([b[1] * difference - a[1] * angular + filter_state[3:],
                                           b[2] * difference - a[2] * angular])
     linear = linear + _cross_matrix(parts.lever) @ angular
+    if with_bias:
+        linear = linear + select('accelerometer_bias')
     following.update({
         'plant': parts.plant_state @ plant + parts.plant_input @ torque,
         'previous_angles': encoder, 'measured': np.vstack([linear, angular]),
+        'bias': bias[:complement], 'previous_command': command[:complement],
         'gyro_previous': rate,
         'commanded': np.vstack([commanded[:AXES] + h * commanded[AXES:] + 0.5 * h * h * command,
                                 commanded[AXES:] + h * command]),
         'user': np.vstack([user[:AXES] + h * user[AXES:] + 0.5 * h * h * reference,
                            user[AXES:] + h * reference])})
     names = ('plant', 'previous_angles', 'measured', 'gyro_previous', 'gyro_filter',
-             'compensator', 'commanded', 'user')
+             'bias', 'previous_command', 'compensator', 'commanded', 'user')
     step = np.vstack([following[name] for name in names])
     states = step.shape[0]
-    output = np.vstack([measured, computed, true_acceleration])
+    output = np.vstack([measured, computed, true_acceleration, complementary,
+                        plant[:AXES], parts.pose_per_angle @ encoder])
     system = control.ss(step[:, :states], step[:, states:], output[:, :states],
                         output[:, states:], h)
     return FullLoop(system, states - 12, broken)

@@ -5,13 +5,15 @@ import dataclasses
 
 import numpy as np
 
+from hinf_accel.acceleration_loop import (AccelerationLoop, AccelerationLoopSettings,
+                                          ANCHOR_FREQUENCY, COMPLEMENT_FREQUENCY,
+                                          VelocityCorrectedTare)
 from parallel_platform.control import check_reference, DesiredState, pose_error
 from parallel_platform.control_config import build_controller, load_default_dynamic_control_config
 from parallel_platform.lockstep import control_substeps, run_lockstep
 from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_default_platform
-from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
-                                         ReferenceIntegratorConfig)
+from parallel_platform.reference import ReferenceIntegrator, ReferenceIntegratorConfig
 from parallel_platform.simulator import load_default_simulator_config, PlatformSimulator
 
 
@@ -24,15 +26,19 @@ class PlantSettings:
     anchor_frequency : float
         Natural frequency of the pull of the controller's pose reference
         towards the integral of the user reference, rad/s; 0 disables it.
+    complement_frequency : float
+        Corner of the compensator's complementary measurement, rad/s (see
+        `hinf_accel.acceleration_loop.AccelerationLoopSettings`).
     angular_filter_frequency : float
         Corner of the second-order Butterworth low-pass on the differentiated
         gyro rate, rad/s.
     rest_time : float
         Time at rest under dynamic control before the record starts, s.  The
         accelerometer is tared over its last 80 % (the first 0.2 s hold the
-        controller's start-up transient, a few mm/s^2); averaging 800
-        samples of 0.02 m/s^2 noise leaves about 1 mm/s^2 of offset, i.e.
-        4 mm of steady drift through the 0.5 rad/s anchor.
+        controller's start-up transient, a few mm/s^2; what remains of it in
+        the window is removed by `hinf_accel.acceleration_loop.VelocityCorrectedTare`);
+        averaging 800 samples of 0.02 m/s^2 noise leaves about 0.7 mm/s^2 of
+        offset, which the complementary measurement keeps out of the pose.
     tare_accelerometer : bool
         Remove the accelerometer offset measured at rest.
     check_workspace : bool
@@ -40,7 +46,8 @@ class PlantSettings:
         reference outside the workspace.
     """
 
-    anchor_frequency: float = 0.5
+    anchor_frequency: float = ANCHOR_FREQUENCY
+    complement_frequency: float = COMPLEMENT_FREQUENCY
     angular_filter_frequency: float = 300.0
     rest_time: float = 1.0
     tare_accelerometer: bool = True
@@ -129,7 +136,7 @@ class SimulatedPlatformPlant:
 
         r_k                          user reference acceleration (row k of `reference`)
         r'_k = r_k + alpha_k         alpha_k: slow anchor, see below
-        u_k  = K_hat(r'_k, y_k)      compensator (u_k = r'_k without one)
+        u_k  = K_hat(r'_k, y'_k)     compensator (u_k = r'_k without one); y' below
         DesiredState(p_k, R_k, v_k, u_k)   u integrated online (ReferenceIntegrator)
         dynamic controller -> motor torques -> simulator over [t_k, t_k+1)
         y_k+1 <- IMU sample of t_k   (what the compensator sees at the next period)
@@ -153,22 +160,22 @@ class SimulatedPlatformPlant:
     ``t_k-1``; the fresh flag is true when it is newer than the one of the
     previous period (always, with the IMU at the control rate).
 
-    Keeping the pose in the workspace: the pose given to the dynamic
-    controller is the integral of its acceleration reference ``u`` (so that
-    eq. 3's PD terms never fight the compensator), and ``alpha`` pulls that
-    integral towards the integral of the user reference ``r`` (critically
-    damped at `PlantSettings.anchor_frequency`, 0.5 rad/s;
-    `parallel_platform.reference.anchor_acceleration`).  ``alpha`` is added
-    to the compensator's reference, not to ``u``: inside the acceleration
-    loop the compensator would reject it as a disturbance (its
-    low-frequency gain is about 100), so a residual accelerometer bias ``b``
-    would drift the pose by ``100 b / w^2``; outside, the drift is ``b /
-    w^2`` (1 cm for 2.5 mm/s^2 at 0.5 rad/s).  Without a compensator ``u =
-    r`` and ``alpha`` is exactly zero, so identification records are
-    unaffected; with one, ``alpha`` is the slow correction of ``double
-    integral (u - r)``, a few hundredths of a m/s^2 in the step test.  (The
-    identification excitation is washed out before it reaches the plant:
-    `hinf_accel.axis_experiments.washout`.)
+    Keeping the pose at the reference: the period from ``r'`` to the pose
+    reference is `hinf_accel.acceleration_loop.AccelerationLoop`, the one
+    the feedback node runs.  The pose given to the dynamic controller is the
+    integral of its acceleration reference ``u`` (so that eq. 3's PD terms
+    never fight the compensator), and ``alpha`` pulls that integral towards
+    the integral of the user reference ``r`` (critically damped at
+    `PlantSettings.anchor_frequency`, 0.5 rad/s), added to the compensator's
+    reference.  The compensator receives ``y'``: the IMU above
+    `PlantSettings.complement_frequency` (2 rad/s), its own command below,
+    so that the loop's equilibrium is the reference pose whatever bias the
+    tare leaves (with ``y`` alone it is ``b / w^2`` off, 4 mm per mm/s^2).
+    Without a compensator ``u = r`` and ``alpha`` is exactly zero, so
+    identification records are unaffected; with one, ``alpha`` is the slow
+    correction of ``double integral (u - r)``, a few hundredths of a m/s^2
+    in the step test.  (The identification excitation is washed out before
+    it reaches the plant: `hinf_accel.axis_experiments.washout`.)
 
     Every run starts from the same state (simulator reset, fresh controller,
     the simulator's seeded noise generator restarted), so runs are
@@ -266,8 +273,10 @@ class SimulatedPlatformPlant:
         controller.reset(simulator.encoder_angles(), self.start_position, self.start_rotation)
         measurement = ImuMeasurement.from_simulator_config(
             self.simulator_config, self.platform.gravity, self.settings.angular_filter_frequency)
-        rest = _AtRest(DesiredState(self.start_position, self.start_rotation), measurement,
-                       self.settings, int(round(self.settings.rest_time / period)))
+        rest = _AtRest(DesiredState(self.start_position, self.start_rotation),
+                       VelocityCorrectedTare(measurement, 1.0 / self.simulator_config.imu.rate),
+                       self.settings,
+                       int(round(self.settings.rest_time / period)))
         run_lockstep(simulator, controller, rest.periods, rest)
         online = _OnlineLoop(self, simulator, measurement, reference, compensator,
                              rest.finish(simulator.time))
@@ -280,9 +289,9 @@ class SimulatedPlatformPlant:
 class _AtRest:
     """`run_lockstep` hook: hold the start pose, tare the accelerometer over the last 80 %."""
 
-    def __init__(self, hold, measurement, settings, periods):
-        self.hold, self.measurement, self.settings, self.periods = (hold, measurement, settings,
-                                                                    periods)
+    def __init__(self, hold, tare, settings, periods):
+        self.hold, self.tare, self.settings, self.periods = hold, tare, settings, periods
+        self.measurement = tare.measurement
         self.tare_from = periods // 5
         self.last_time = -np.inf
         self.latest = np.zeros(6)
@@ -297,26 +306,25 @@ class _AtRest:
         if sample.time > self.last_time:
             self.last_time = sample.time
             if self.settings.tare_accelerometer and index >= self.tare_from:
-                self.measurement.collect_tare(sample.specific_force, output.rotation)
+                self.tare.collect(sample.specific_force, output.rotation, output.position)
             self.latest = self.measurement.update(sample.specific_force, sample.angular_velocity,
                                                   output.rotation)
 
     def finish(self, now):
         """Apply the tare; the latest measurement, its time from ``now`` [s] and sample time."""
         if self.settings.tare_accelerometer and self.periods:
-            self.measurement.finish_tare()
+            self.tare.finish()
             self.latest[:3] = self.measurement.linear(
                 self.sample.specific_force, self.sample.angular_velocity, self.rotation)
         return self.latest, self.last_time - now, self.last_time
 
 
 class _OnlineLoop:
-    """`run_lockstep` hook of one record: anchor, compensator and integrated pose reference.
+    """`run_lockstep` hook of one record: the user reference integrated, one `AccelerationLoop`.
 
-    Period ``k``: ``r'_k = r_k + alpha_k``, ``u_k = K_hat(r'_k, y_k)`` (``u_k =
-    r'_k`` without a compensator), the pose reference integrated from ``u``
-    and checked against the workspace; after the period, the IMU sample of
-    ``t_k`` becomes ``y_{k+1}``.
+    Period ``k``: the loop's step on the integrated user reference and ``y_k``
+    gives ``u_k`` and the pose reference, checked against the workspace;
+    after the period, the IMU sample of ``t_k`` becomes ``y_{k+1}``.
     """
 
     NAMES = ('loop_reference', 'command', 'measured', 'true_acceleration', 'pose_offset',
@@ -330,8 +338,9 @@ class _OnlineLoop:
         integrator_config = ReferenceIntegratorConfig(period)
         self.user = ReferenceIntegrator(integrator_config, plant.start_position,
                                         plant.start_rotation)
-        self.commanded = ReferenceIntegrator(integrator_config, plant.start_position,
-                                             plant.start_rotation)
+        self.loop = AccelerationLoop(compensator, AccelerationLoopSettings(
+            period, plant.settings.anchor_frequency, plant.settings.complement_frequency),
+            plant.start_position, plant.start_rotation)
         count = len(reference)
         self.series = {name: np.zeros((count, 6)) for name in self.NAMES}
         self.series['measurement_time'] = np.zeros(count)
@@ -340,24 +349,16 @@ class _OnlineLoop:
         self.start_time = simulator.time
 
     def desired(self, k, angles):
-        plant, series, user, commanded = self.plant, self.series, self.user, self.commanded
-        anchor = plant.settings.anchor_frequency
-        loop_reference = self.reference[k]
-        if anchor > 0.0:
-            loop_reference = loop_reference + anchor_acceleration(
-                anchor, user.position, user.rotation, user.twist, commanded)
-        if self.compensator is None:
-            command = loop_reference
-        else:
-            command = np.asarray(self.compensator.step(loop_reference, self.latest, self.fresh),
-                                 dtype=float)
+        plant, series, user, loop = self.plant, self.series, self.user, self.loop
+        command = loop.step(user.position, user.rotation, user.twist, self.reference[k],
+                            self.latest, self.fresh)
         series['measured'][k] = self.latest
         series['measurement_time'][k] = self.latest_time
         series['fresh'][k] = self.fresh
-        series['loop_reference'][k] = loop_reference
+        series['loop_reference'][k] = loop.loop_reference
         series['command'][k] = command
         user.step(self.reference[k])
-        desired = commanded.step(command)
+        desired = loop.desired
         if plant.settings.check_workspace:
             check_reference(plant.platform, desired)
         home = plant.platform.home_position

@@ -11,12 +11,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_srvs.srv import SetBool
 
+from hinf_accel.acceleration_loop import (AccelerationLoop, AccelerationLoopSettings,
+                                          ANCHOR_FREQUENCY, COMPLEMENT_FREQUENCY,
+                                          VelocityCorrectedTare)
 from hinf_accel.design_file import DesignFileError, design_path_for_rate, load_design
 from parallel_platform.config import default_config_dir
 from parallel_platform.measurement import ImuMeasurement
 from parallel_platform.model import load_platform
-from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
-                                         ReferenceIntegratorConfig)
 from parallel_platform.simulator import load_simulator_config
 from platform_nodes import conversions, interface
 from platform_nodes.runtime import (control_rate_hz, declare_parameters, diagnostic_array,
@@ -40,8 +41,12 @@ PARAMETERS = (
                   bounds=(0.0, 60.0)),
     ParameterSpec('tare_skip_s', 0.2, 'start of the tare window after the first sample [s]',
                   bounds=(0.0, 60.0)),
-    ParameterSpec('anchor_frequency', 0.5, 'pull of the integrated command towards the '
-                  'reference pose, added outside the loop [rad/s]', bounds=(0.0, 10.0)),
+    ParameterSpec('anchor_frequency', ANCHOR_FREQUENCY, 'pull of the integrated command '
+                  'towards the reference pose, added to the compensator\'s reference [rad/s]',
+                  bounds=(0.0, 10.0)),
+    ParameterSpec('complement_frequency', COMPLEMENT_FREQUENCY, 'corner below which the '
+                  'compensator sees its own command instead of the IMU, whose DC is its bias '
+                  '[rad/s]; 0: the IMU at every frequency', bounds=(0.0, 10.0)),
     ParameterSpec('angular_filter_frequency', 300.0, 'low-pass on the differentiated gyro '
                   '[rad/s], as identified', bounds=(1.0, 3000.0)),
     ParameterSpec('transition_time_s', 0.05, 'bumpless fade on switching [s]',
@@ -54,12 +59,13 @@ PARAMETERS = (
 class AccelerationFeedbackNode(Node):
     """``K_hat`` of the design file between the reference and the dynamic controller.
 
-    Per control period ``k`` (as `hinf_accel.platform_plant.SimulatedPlatformPlant`
-    runs it offline): ``r'_k = r_k + alpha_k`` with the anchor ``alpha`` pulling
-    the integral of the commands towards the reference pose outside the loop;
-    ``u_k = K_hat(r'_k, y_k-1)`` from the IMU sample of the previous period
-    turned into the base frame with the controller's forward-kinematics
-    orientation (``/platform/state``); ``u_k`` is published on
+    Per control period ``k`` one step of `hinf_accel.acceleration_loop.AccelerationLoop`
+    (as `hinf_accel.platform_plant.SimulatedPlatformPlant` runs it offline):
+    ``r'_k = r_k + alpha_k`` with the anchor ``alpha`` pulling the integral of
+    the commands towards the reference pose; ``u_k = K_hat(r'_k, y'_k)`` with
+    ``y'`` the IMU sample of the previous period (turned into the base frame
+    with the controller's forward-kinematics orientation, ``/platform/state``)
+    above ``complement_frequency`` and the command below it; ``u_k`` is published on
     ``/platform/accel_command`` stamped ``t_k``, the stamp of the encoder sample
     it serves. In lockstep every input is waited for by stamp; in real time the
     newest of each is used and ``u`` goes out as soon as the IMU sample is in.
@@ -89,9 +95,10 @@ class AccelerationFeedbackNode(Node):
         self.measurement = ImuMeasurement(
             imu.imu.mounting_rotation, imu.imu.mounting_position, self.platform.gravity,
             1.0 / rate, values['angular_filter_frequency'])
-        self.anchor = values['anchor_frequency']
-        self.commanded = None           # ReferenceIntegrator of u, started at the first pose
-        self.integrator_config = ReferenceIntegratorConfig(1.0 / rate)
+        self.tare = VelocityCorrectedTare(self.measurement, 1.0 / rate)
+        self.loop_settings = AccelerationLoopSettings(1.0 / rate, values['anchor_frequency'],
+                                                      values['complement_frequency'])
+        self.loop = None                # AccelerationLoop, started at the first reference pose
         self.rejections = Rejections(self)
         self.imu_samples = StampedBuffer(64)
         self.states = StampedBuffer(64)
@@ -142,7 +149,7 @@ class AccelerationFeedbackNode(Node):
 
     def _on_state(self, message):
         position, rotation, _ = conversions.odometry_arrays(message)
-        self.states.add(conversions.stamp_ns(message.header.stamp), rotation)
+        self.states.add(conversions.stamp_ns(message.header.stamp), (position, rotation))
         self._advance()
 
     def _on_set_enabled(self, request, response):
@@ -163,20 +170,21 @@ class AccelerationFeedbackNode(Node):
         for stamp, (force, rate) in list(zip(self.imu_samples.stamps, self.imu_samples.values)):
             if self.processed_imu_stamp is not None and stamp <= self.processed_imu_stamp:
                 continue
-            rotation = (self.states.get(stamp) if self.lockstep
-                        else self.states.at_or_before(stamp))
-            if rotation is None:
+            state = (self.states.get(stamp) if self.lockstep
+                     else self.states.at_or_before(stamp))
+            if state is None:
                 if self.lockstep or self.states.latest() is None:
                     return
-                rotation = self.states.latest()[1]
+                state = self.states.latest()[1]
+            position, rotation = state
             if self.first_imu_stamp is None:
                 self.first_imu_stamp = stamp
             since = (stamp - self.first_imu_stamp) * 1e-9
             if not self.tare_done:
                 if since >= self.parameters['tare_skip_s']:
-                    self.measurement.collect_tare(force, rotation)
+                    self.tare.collect(force, rotation, position)
                 if since + 1e-12 >= self.parameters['tare_time_s'] - 1e-9 * self.period_ns:
-                    self.measurement.finish_tare()
+                    self.tare.finish()
                     self.tare_done = True
                     self.latest = self.measurement.update(force, rate, rotation)
                     self.latest[:3] = self.measurement.linear(force, rate, rotation)
@@ -223,19 +231,12 @@ class AccelerationFeedbackNode(Node):
 
     def _publish_command(self, stamp, reference, fresh):
         (position, rotation), twist, acceleration = reference
-        if self.commanded is None:
-            self.commanded = ReferenceIntegrator(self.integrator_config, position, rotation)
-        loop_reference = acceleration
-        commanded = self.commanded
-        if self.anchor > 0.0:
-            loop_reference = acceleration + anchor_acceleration(self.anchor, position, rotation,
-                                                                twist, commanded)
-        if self.tare_done and self.processed_imu_stamp is not None:
-            command = np.asarray(self.compensator.step(loop_reference, self.latest, fresh),
-                                 dtype=float)
-        else:
-            command = loop_reference
-        commanded.step(command)
+        if self.loop is None:
+            self.loop = AccelerationLoop(self.compensator, self.loop_settings, position,
+                                         rotation)
+        measured = (self.latest if self.tare_done and self.processed_imu_stamp is not None
+                    else None)
+        command = self.loop.step(position, rotation, twist, acceleration, measured, fresh)
         self.command_publisher.publish(conversions.accel_msg(stamp, interface.BASE_FRAME,
                                                              command))
         self.reference_publisher.publish(conversions.accel_msg(stamp, interface.BASE_FRAME,

@@ -98,8 +98,14 @@ def test_raised_gain_is_flagged_where_the_nonlinear_loop_diverges(parts, stages,
             assert peak_torque >= limit - 1e-6
             assert np.abs(settled - 0.5).max() > 1.0
         else:
+            # Where the stable linear loop settles: the raised measurement gain also lowers
+            # the DC gain (u = r / factor where the loop takes its own command for y, below
+            # the complement's 2 rad/s), so not at 0.5.
+            linear = control.forced_response(
+                full_loop.assemble(parts, _with_heave_feedback_gain(stages, factor)).system,
+                U=_step(HEAVE, 0.5).T).outputs[12 + HEAVE, -100:]
             assert peak_torque < 0.5 * limit
-            assert np.abs(settled - 0.5).max() < 0.15
+            assert np.abs(settled - linear).max() < 0.15
 
 
 def _ideal_plant():

@@ -100,6 +100,7 @@ class ControlLoop:
         self.period_ns = int(round(settings.period * 1e9))
         self.initial = DesiredState(np.asarray(initial_position, dtype=float), np.eye(3))
         self.rotation = np.eye(3)
+        self.position = self.initial.position.copy()
         self.record = np.zeros(ex.RECORD_WIDTH)
         self.slices = ex.RECORD_SLICES
         self.request_seen = 0
@@ -212,7 +213,8 @@ class ControlLoop:
         user, age = self.reference(time_s)
         if feedback is not None:
             if fresh:
-                record[s['measured']] = feedback.observe(reading.imu, self.rotation)
+                record[s['measured']] = feedback.observe(reading.imu, self.rotation,
+                                                         self.position)
             command, desired = feedback.step(user, fresh)
             record[s['feedback_reference']] = user.acceleration
         else:
@@ -248,6 +250,7 @@ class ControlLoop:
         record[s['hardware_fault']] = bool(reading.fault)
         if output is not None:
             self.rotation = output.rotation
+            self.position = output.position
             record[s['torque_command']] = output.actuator_torques
             record[s['fk_position']] = output.position
             record[s['fk_rotation']] = output.rotation.ravel()

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from hinf_accel.acceleration_loop import ANCHOR_FREQUENCY, COMPLEMENT_FREQUENCY
 from hinf_accel.design_file import load_design
 from parallel_platform.config import default_config_dir
 from parallel_platform.control_config import load_dynamic_control_config
@@ -94,9 +95,10 @@ def build_loop(settings, exchange):
                                      platform.gravity, period,
                                      settings.get('angular_filter_frequency', 300.0))
         feedback = FeedbackStage(compensator, measurement, period,
-                                 settings.get('anchor_frequency', 0.5),
+                                 settings.get('anchor_frequency', ANCHOR_FREQUENCY),
                                  settings.get('tare_time_s', 1.0),
-                                 settings.get('tare_skip_s', 0.2))
+                                 settings.get('tare_skip_s', 0.2),
+                                 settings.get('complement_frequency', COMPLEMENT_FREQUENCY))
     loop_settings = LoopSettings(
         period=period, lockstep=lockstep,
         reference_hold=settings.get('reference_hold_s', EXTRAPOLATION_LIMIT),

@@ -7,10 +7,11 @@ memory; the drive stage is `parallel_platform.drive.MotorDrive` itself.
 
 import numpy as np
 
+from hinf_accel.acceleration_loop import (AccelerationLoop, AccelerationLoopSettings,
+                                          ANCHOR_FREQUENCY, COMPLEMENT_FREQUENCY,
+                                          VelocityCorrectedTare)
 from parallel_platform.control import DesiredState
 from parallel_platform.kinematics import KinematicsError
-from parallel_platform.reference import (anchor_acceleration, ReferenceIntegrator,
-                                         ReferenceIntegratorConfig)
 
 
 class FeedbackStage:
@@ -23,39 +24,48 @@ class FeedbackStage:
     period : float
         Control period [s].
     anchor_frequency : float
-        Pull of the integrated command towards the reference pose, outside the loop
-        [rad/s] (the feedback node's ``anchor_frequency``).
+        Pull of the integrated command towards the reference pose [rad/s] (the
+        feedback node's ``anchor_frequency``).
     tare_time, tare_skip : float
         The accelerometer tare: from ``tare_skip`` to ``tare_time`` after the first IMU
         sample the platform is at rest and the reference passes through [s].
+    complement_frequency : float
+        Below it the compensator sees its own command instead of the IMU [rad/s] (the
+        feedback node's ``complement_frequency``).
 
     Notes
     -----
     As the feedback node and `hinf_accel.platform_plant.SimulatedPlatformPlant` run it:
-    ``r'_k = r_k + alpha_k`` with the anchor ``alpha`` pulling the integral of the
-    commands towards the reference pose; ``u_k = K_hat(r'_k, y)`` with ``y`` the newest
-    IMU measurement (base frame, the forward-kinematics orientation of its instant);
-    ``u_k`` integrated on SE(3) is the pose and twist reference of the controller.
+    the tare is `hinf_accel.acceleration_loop.VelocityCorrectedTare`, the period
+    `hinf_accel.acceleration_loop.AccelerationLoop` (anchor, complementary
+    measurement, ``u_k = K_hat(r'_k, y'_k)``, ``u_k`` integrated on SE(3) into the pose
+    and twist reference of the controller) with ``y`` the newest IMU measurement (base
+    frame, the forward-kinematics orientation of its instant).
     """
 
-    def __init__(self, compensator, measurement, period, anchor_frequency=0.5,
-                 tare_time=1.0, tare_skip=0.2):
+    def __init__(self, compensator, measurement, period, anchor_frequency=ANCHOR_FREQUENCY,
+                 tare_time=1.0, tare_skip=0.2, complement_frequency=COMPLEMENT_FREQUENCY):
         self.compensator = compensator
         self.measurement = measurement
         self.period = period
-        self.anchor = float(anchor_frequency)
+        self.tare = VelocityCorrectedTare(measurement, period)
+        self.loop_settings = AccelerationLoopSettings(period, float(anchor_frequency),
+                                                      float(complement_frequency))
         self.tare_time = float(tare_time)
         self.tare_skip = float(tare_skip)
         self.tared = self.tare_time == 0.0
         self.first_imu_time = None
         self.latest = np.zeros(6)
         self.have_measurement = False
-        self.commanded = None
-        self.integrator_config = ReferenceIntegratorConfig(period)
+        self.loop = None
         self.loop_reference = np.zeros(6)
 
-    def observe(self, sample, rotation):
-        """Turn a new IMU sample (sensor frame) into the measurement ``y`` (base frame)."""
+    def observe(self, sample, rotation, position):
+        """Turn a new IMU sample (sensor frame) into the measurement ``y`` (base frame).
+
+        ``rotation`` and ``position`` are the forward-kinematics pose of the sample's
+        instant (the tare uses the position's velocity change, see `VelocityCorrectedTare`).
+        """
         measurement = self.measurement
         if self.first_imu_time is None:
             self.first_imu_time = sample.time
@@ -63,9 +73,9 @@ class FeedbackStage:
         force, rate = sample.specific_force, sample.angular_velocity
         if not self.tared:
             if since >= self.tare_skip:
-                measurement.collect_tare(force, rotation)
+                self.tare.collect(force, rotation, position)
             if since + 1e-12 >= self.tare_time - self.period:
-                measurement.finish_tare()
+                self.tare.finish()
                 self.tared = True
                 self.latest = measurement.update(force, rate, rotation)
                 self.latest[:3] = measurement.linear(force, rate, rotation)
@@ -86,22 +96,14 @@ class FeedbackStage:
         fresh : bool
             A new IMU sample came in this period.
         """
-        if self.commanded is None:
-            self.commanded = ReferenceIntegrator(self.integrator_config, reference.position,
-                                                 reference.rotation)
-        commanded = self.commanded
-        loop_reference = reference.acceleration
-        if self.anchor > 0.0:
-            loop_reference = reference.acceleration + anchor_acceleration(
-                self.anchor, reference.position, reference.rotation, reference.twist,
-                commanded)
-        self.loop_reference = loop_reference
-        if self.tared and self.have_measurement:
-            command = np.asarray(self.compensator.step(loop_reference, self.latest, fresh),
-                                 dtype=float)
-        else:
-            command = loop_reference
-        return command, commanded.step(command)
+        if self.loop is None:
+            self.loop = AccelerationLoop(self.compensator, self.loop_settings,
+                                         reference.position, reference.rotation)
+        measured = self.latest if self.tared and self.have_measurement else None
+        command = self.loop.step(reference.position, reference.rotation, reference.twist,
+                                 reference.acceleration, measured, fresh)
+        self.loop_reference = self.loop.loop_reference
+        return command, self.loop.desired
 
     def enable(self):
         """Fade the correction in (bumpless)."""

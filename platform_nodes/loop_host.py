@@ -154,7 +154,8 @@ class LoopHost:
             'initial_position': control_values['initial_position'],
             'feedback': self.with_feedback, **{key: feedback_values[key] for key in (
                 'design_file', 'imu_file', 'enabled', 'tare_time_s', 'tare_skip_s',
-                'anchor_frequency', 'angular_filter_frequency', 'transition_time_s')},
+                'anchor_frequency', 'complement_frequency', 'angular_filter_frequency',
+                'transition_time_s')},
             'drive_file': driver_values['drive_file'],
             'enable_on_start': driver_values['enable_on_start'],
             'rt_priority': 0 if self.lockstep else values['rt_priority'], 'cpus': cpus,

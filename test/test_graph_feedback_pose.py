@@ -41,8 +41,9 @@ class _StateListener(_OutsideDriver):
 def test_hold_with_the_compensator_on_stays_at_home(tmp_path):
     listener = _StateListener(53)
     try:
+        # The feedback node of the one-process-per-node graph (the rise below: the loop host).
         summary, _, logs, _ = _bringup(tmp_path, 53, '--profile', 'hold', '--duration', '6',
-                                       '--feedback', 'on')
+                                       '--feedback', 'on', '--arrangement', 'nodes')
     finally:
         listener.close()
     states = np.array(listener.states)

@@ -70,8 +70,10 @@ class PlantRecord:
     command : ndarray, shape (n, 6)
         ``u``: acceleration reference of the dynamic controller.
     measured : ndarray, shape (n, 6)
-        ``y``: measured acceleration available at ``t_k`` (the one the
-        compensator received).
+        ``y``: measured acceleration available at ``t_k``.
+    loop_measured : ndarray, shape (n, 6)
+        ``y'``: the complementary measurement the compensator received
+        (`hinf_accel.acceleration_loop.AccelerationLoop`).
     measurement_time : ndarray, shape (n,)
         Instant that ``measured[k]`` describes, s (``t_k - dt`` at 1 kHz).
     fresh : ndarray of bool, shape (n,)
@@ -95,6 +97,7 @@ class PlantRecord:
     loop_reference: np.ndarray
     command: np.ndarray
     measured: np.ndarray
+    loop_measured: np.ndarray
     measurement_time: np.ndarray
     fresh: np.ndarray
     true_acceleration: np.ndarray
@@ -327,7 +330,8 @@ class _OnlineLoop:
     after the period, the IMU sample of ``t_k`` becomes ``y_{k+1}``.
     """
 
-    NAMES = ('loop_reference', 'command', 'measured', 'true_acceleration', 'pose_offset',
+    NAMES = ('loop_reference', 'command', 'measured', 'loop_measured', 'true_acceleration',
+             'pose_offset',
              'reference_pose_offset', 'motor_torques')
 
     def __init__(self, plant, simulator, measurement, reference, compensator, latest):
@@ -356,6 +360,7 @@ class _OnlineLoop:
         series['measurement_time'][k] = self.latest_time
         series['fresh'][k] = self.fresh
         series['loop_reference'][k] = loop.loop_reference
+        series['loop_measured'][k] = loop.measurement
         series['command'][k] = command
         user.step(self.reference[k])
         desired = loop.desired

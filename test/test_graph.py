@@ -64,7 +64,7 @@ def seed_steps(tmp_path_factory):
 def test_feedback_reduces_the_heave_error_at_least_five_times(seed_steps):
     summary, _, _, _ = seed_steps
     assert summary['mode'] == 'lockstep'
-    # Offline Figure 10 on the same design: 1.904 -> 0.116 m/s^2 (16.4x).
+    # Offline Figure 10 on the same design: 1.904 -> 0.100 m/s^2 (19.1x; 0.116 before #18).
     assert summary['rms_error_feedback'] < 0.15, summary
     assert summary['rms_error_off'] > 1.0, summary
     assert summary['rms_error_off'] >= 5.0 * summary['rms_error_feedback'], summary

@@ -78,7 +78,15 @@ def test_plant_calls_the_compensator_every_sample_and_uses_its_output(plant):
     record = plant.run_record(reference, compensator=compensator)
     assert len(compensator.calls) == len(reference)
     given_measured = np.array([call[1] for call in compensator.calls])
-    np.testing.assert_array_equal(given_measured, record.measured)
+    np.testing.assert_array_equal(given_measured, record.loop_measured)
+    # y' = y - b, b the low-pass of y - u at the complement's corner (AccelerationLoop).
+    gain = 1.0 - np.exp(-plant.settings.complement_frequency * plant.dt)
+    bias = np.zeros(6)
+    for k in range(1, len(reference)):
+        bias = bias + gain * (record.measured[k] - record.command[k - 1] - bias)
+        np.testing.assert_allclose(record.loop_measured[k], record.measured[k] - bias,
+                                   atol=1e-12)
+    np.testing.assert_array_equal(record.loop_measured[0], record.measured[0])
     np.testing.assert_array_equal(np.array([call[0] for call in compensator.calls]),
                                   record.loop_reference)
     np.testing.assert_allclose(record.command, record.loop_reference + offset)

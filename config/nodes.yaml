@@ -25,7 +25,7 @@ acceleration_feedback:
     tare_time_s: 1.0
     tare_skip_s: 0.2
     anchor_frequency: 0.5       # rad/s, hinf_accel.acceleration_loop
-    complement_frequency: 2.0   # rad/s: the IMU above, the command below (issue #18)
+    complement_frequency: 5.0   # rad/s: the IMU above, the command below (issue #18)
     angular_filter_frequency: 300.0
     transition_time_s: 0.05
 driving_simulator:

@@ -14,7 +14,7 @@ from parallel_platform.reference import (anchor_terms, ReferenceIntegrator,
 #: Natural frequency of the anchor of the integrated command to the reference pose [rad/s].
 ANCHOR_FREQUENCY = 0.5
 #: Corner below which the measurement is the command instead of the IMU [rad/s].
-COMPLEMENT_FREQUENCY = 2.0
+COMPLEMENT_FREQUENCY = 5.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -171,7 +171,7 @@ class SimulatedPlatformPlant:
     the integral of the user reference ``r`` (critically damped at
     `PlantSettings.anchor_frequency`, 0.5 rad/s), added to the compensator's
     reference.  The compensator receives ``y'``: the IMU above
-    `PlantSettings.complement_frequency` (2 rad/s), its own command below,
+    `PlantSettings.complement_frequency` (5 rad/s), its own command below,
     so that the loop's equilibrium is the reference pose whatever bias the
     tare leaves (with ``y`` alone it is ``b / w^2`` off, 4 mm per mm/s^2).
     Without a compensator ``u = r`` and ``alpha`` is exactly zero, so

@@ -10,7 +10,7 @@ import pytest
 
 from hinf_accel import full_loop
 from hinf_accel.acceleration_loop import (AccelerationLoop, AccelerationLoopSettings,
-                                          VelocityCorrectedTare)
+                                          COMPLEMENT_FREQUENCY, VelocityCorrectedTare)
 from hinf_accel.compensator import build_compensator, discretise
 from hinf_accel.design_file import default_design_path, load_design
 from hinf_accel.platform_plant import PlantSettings, SimulatedPlatformPlant
@@ -154,7 +154,8 @@ def _pose_over_reference_pose(parts, loop, outputs, frequency):
 
 @pytest.fixture(scope='module')
 def loops(design):
-    return {frequency: _linear_loop(design, frequency) for frequency in (0.0, 2.0)}
+    return {frequency: _linear_loop(design, frequency)
+            for frequency in (0.0, COMPLEMENT_FREQUENCY)}
 
 
 def test_linearised_loop_without_the_complement_has_the_bias_in_its_equilibrium(loops):
@@ -172,7 +173,7 @@ def test_linearised_loop_without_the_complement_has_the_bias_in_its_equilibrium(
 
 
 def test_linearised_loop_holds_the_reference_pose_whatever_the_bias(loops):
-    parts, loop = loops[2.0]
+    parts, loop = loops[COMPLEMENT_FREQUENCY]
     assert loop.spectral_radius < 1.0
     for outputs in (POSE, FK_POSE):
         assert np.max(np.abs(_dc_gain(loop, outputs, BIAS))) < 1e-6
@@ -188,11 +189,11 @@ def test_linearised_loop_holds_the_reference_pose_whatever_the_bias(loops):
 
 
 def test_linearised_loop_keeps_its_margins_with_the_complement(design, loops):
-    parts, _ = loops[2.0]
+    parts, _ = loops[COMPLEMENT_FREQUENCY]
     stages = [[stage.discrete for stage in chain] for chain in design.axes]
     margins = full_loop.loop_margins(parts, stages)
     before = full_loop.loop_margins(dataclasses.replace(parts, complement_frequency=0.0), stages)
-    # No axis loses margin (measured: every disk margin grows, surge 0.34 -> 0.43).
+    # No axis loses margin (measured: every disk margin grows, surge 0.34 -> 0.58).
     assert np.all(margins.disk_margin >= before.disk_margin), (margins, before)
     assert np.all(margins.gain_margin >= 0.98 * before.gain_margin), (margins, before)
     assert margins.coupled_disk_margin >= before.coupled_disk_margin, (margins, before)

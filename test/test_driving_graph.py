@@ -38,9 +38,9 @@ SURGE, SWAY = 0, 1
 BRAKE_SURGE_OFFLINE = 0.571
 #: The slalom's first 4 s as the BeamNG stream of :func:`scenario_capture` (100 Hz, held),
 #: through the replay source and ``cueing_quality.run_chain`` against the scenario itself:
-#: sway 0.774 (``--scenarios slalom --max-duration 4``, linear at 1 kHz, prints 0.771; before
+#: sway 0.782 (``--scenarios slalom --max-duration 4``, linear at 1 kHz, prints 0.780; before
 #: #18 0.786 and 0.783).
-SLALOM_UDP_SWAY_OFFLINE = 0.774
+SLALOM_UDP_SWAY_OFFLINE = 0.782
 #: The graph is the offline chain within the accelerometer noise (``test_graph.py``: 0.003
 #: m/s^2 RMS against 0.02 of noise, on signals of about 1 m/s^2) and the orientation is the
 #: FK one of ``/platform/state`` (offline: the true one; they differ by the transmission's

@@ -100,7 +100,7 @@ def test_raised_gain_is_flagged_where_the_nonlinear_loop_diverges(parts, stages,
         else:
             # Where the stable linear loop settles: the raised measurement gain also lowers
             # the DC gain (u = r / factor where the loop takes its own command for y, below
-            # the complement's 2 rad/s), so not at 0.5.
+            # the complement's 5 rad/s), so not at 0.5.
             linear = control.forced_response(
                 full_loop.assemble(parts, _with_heave_feedback_gain(stages, factor)).system,
                 U=_step(HEAVE, 0.5).T).outputs[12 + HEAVE, -100:]

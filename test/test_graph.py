@@ -220,8 +220,8 @@ def test_an_outside_node_drives_the_platform_through_the_documented_topics(tmp_p
     driver = _OutsideDriver(DOMAIN_ID, heave=0.03, turn=np.radians(2.0), axis=axis)
     driver.home_z = float(document['platform']['home_position'][2])
     try:
-        # Compensator off: it trades pose for acceleration (its command integrates away from
-        # the reference, pulled back at 0.5 rad/s), and this test is about the pose.
+        # Compensator off: the pose through the plain graph (test_graph_feedback_pose.py
+        # drives a rise with the compensator on).
         summary, record, logs, _ = _bringup(tmp_path, DOMAIN_ID, '--profile', 'none',
                                             '--duration', '2', '--feedback', 'off')
     finally:

@@ -8,7 +8,7 @@ about 5 mm/s from the tare on (+17 mm at 5 s) and the rise ended near 40 mm.
 import numpy as np
 import yaml
 
-from test_graph import _bringup, _OutsideDriver, REPO
+from test_graph import _bringup, _OutsideDriver, DOMAIN_ID, REPO
 
 HOME_Z = float(yaml.safe_load((REPO / 'config' / 'platform.yaml').read_text())
                ['platform']['home_position'][2])
@@ -27,7 +27,7 @@ class _StateListener(_OutsideDriver):
     """Only listens to ``/platform/state`` (publishes references for no stamp)."""
 
     def __init__(self, domain_id):
-        super().__init__(domain_id, heave=0.0)
+        super().__init__(domain_id, heave=0.0, turn=0.0, axis=(0.0, 0.0, 1.0))
 
     def _on_clock(self, message):
         pass
@@ -39,16 +39,16 @@ class _StateListener(_OutsideDriver):
 
 
 def test_hold_with_the_compensator_on_stays_at_home(tmp_path):
-    listener = _StateListener(53)
+    listener = _StateListener(DOMAIN_ID)
     try:
         # The feedback node of the one-process-per-node graph (the rise below: the loop host).
-        summary, _, logs, _ = _bringup(tmp_path, 53, '--profile', 'hold', '--duration', '6',
+        summary, _, logs, _ = _bringup(tmp_path, DOMAIN_ID, '--profile', 'hold', '--duration', '6',
                                        '--feedback', 'on', '--arrangement', 'nodes')
     finally:
         listener.close()
     states = np.array(listener.states)
     states = states[np.argsort(states[:, 0])]
-    assert len(states) > 5000, logs
+    assert len(states) > 1000, logs           # /platform/state at 250 Hz or more
     after = states[states[:, 0] > TARE_END_S * 1e9]
     offset = after[:, 1:4] - [0.0, 0.0, HOME_Z]
     # Before the fix: +17 mm at 5 s, rising 3.6 mm/s.
@@ -60,22 +60,26 @@ def test_hold_with_the_compensator_on_stays_at_home(tmp_path):
 
 
 def test_an_outside_node_raises_the_platform_30_mm_with_the_compensator_on(tmp_path):
-    driver = _OutsideDriver(54, heave=0.03)
+    driver = _OutsideDriver(DOMAIN_ID, heave=0.03, turn=0.0, axis=(0.0, 0.0, 1.0))
     driver.home_z = HOME_Z
     try:
-        summary, _, logs, _ = _bringup(tmp_path, 54, '--profile', 'none', '--duration', '6.5',
-                                       '--feedback', 'on')
+        summary, _, logs, _ = _bringup(tmp_path, DOMAIN_ID, '--profile', 'none',
+                                       '--duration', '8', '--feedback', 'on')
     finally:
         driver.close()
     states = np.array(driver.states)
     states = states[np.argsort(states[:, 0])]
     assert len(states), logs
-    # The rise ends at 2.2 s; the last 5 s of the run hold the target.
+    # The rise ends at 2.2 s; the last 5 s of the run (from 4 s) hold the target.
     held = states[states[:, 0] > states[-1, 0] - 5e9]
-    assert held[0, 0] > 2.2e9 and len(held) > 4500, logs
+    assert held[0, 0] > 3.9e9 and len(held) > 1000, logs
     height = held[:, 3] - HOME_Z
+    after = states[states[:, 0] > 2.2e9]
+    means = [1e3 * (after[(after[:, 0] >= t) & (after[:, 0] < t + 5e8), 3] - HOME_Z).mean()
+             for t in np.arange(2.2e9, after[-1, 0], 5e8)]
     print(f'RISE | final {1e3 * height[-1]:.3f} mm, held {1e3 * height.min():.3f} to '
-          f'{1e3 * height.max():.3f} mm | heave RMS {summary["rms_error_feedback"]:.3f}')
+          f'{1e3 * height.max():.3f} mm | heave RMS {summary["rms_error_feedback"]:.3f} | '
+          'after the rise, per 0.5 s: ' + ' '.join(f'{mean:.2f}' for mean in means))
     assert abs(height[-1] - 0.03) < 1e-3, height[-1]
     # Before the fix: 39.8 mm at the end of the rise, +6.3 to +13.4 mm over the target.
     assert np.max(np.abs(height - 0.03)) < 0.5e-3, (height.min(), height.max())

@@ -171,6 +171,20 @@ class ControlLoop:
             ok, message = False, f'unknown request {kind}'
         self.exchange.acknowledge(sequence, ok, message)
 
+    def skip(self, first, count):
+        """Periods ``first`` .. ``first + count - 1`` were skipped (an overrun).
+
+        The hardware's time runs on through them; so do the discrete-time parts that
+        must see every period: the compensator and its integrated command step through
+        each with the reference of its instant and no new measurement, and the
+        controller's velocity estimate spans them at its next step.
+        """
+        if self.feedback is not None:
+            for index in range(first, first + count):
+                user, _ = self.reference(index * self.period)
+                self.feedback.step(user, False)
+        self.control.periods_since_last += count
+
     def check_bridge(self, time_s):
         """Real time: the ROS side's heartbeat; a silent one ends in the controlled stop."""
         beat = int(self.exchange.header[ex.H_HEARTBEAT_NS])
@@ -324,7 +338,10 @@ def run_realtime(loop, stop, clock=now_ns, sleep=sleep_until):
             if skip > loop.settings.max_catch_up:
                 counts['slips'] += 1
                 origin += skip * period_ns
+                # The stamps stay on the wall clock: period k is due at origin + k T.
+                header[ex.H_ORIGIN_NS] += skip * period_ns
             else:
+                loop.skip(index, skip)
                 index += skip
             due = origin + index * period_ns
             late = wake - due

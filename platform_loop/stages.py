@@ -140,6 +140,7 @@ class ControlStage:
         self.platform = platform
         self.initial_position = np.asarray(initial_position, dtype=float)
         self.started = False
+        self.periods_since_last = 1     # periods since the previous step (skips add)
         self.last_output = None
         self.last_desired = None
         self.counters = {'kinematics_failures': 0, 'rejected_references': 0,
@@ -177,6 +178,14 @@ class ControlStage:
         if not self.started:
             self.controller.reset(angles, self.initial_position, np.eye(3))
             self.started = True
+        elif self.periods_since_last > 1:
+            # After skipped periods the encoders moved over several periods: the backward
+            # difference must span them, not one (a velocity n times too large kicks).
+            differentiator = self.controller.differentiator
+            if differentiator.previous is not None:
+                differentiator.previous = angles - (angles - differentiator.previous) \
+                    / self.periods_since_last
+        self.periods_since_last = 1
         reference, _, _ = self.guarded(desired)
         try:
             output = self.controller.update(angles, reference)

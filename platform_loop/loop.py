@@ -305,6 +305,16 @@ class ControlLoop:
                                             control.last_error, self.stop_reason, self.setup])
 
 
+def _announce(loop, origin_ns):
+    """Publish the time line (``origin_ns`` is the ROS stamp of period 0) and the status,
+    then report the loop running."""
+    header = loop.exchange.header
+    header[ex.H_ORIGIN_NS] = origin_ns
+    header[ex.H_PERIOD_NS] = loop.period_ns
+    loop.write_status()
+    header[ex.H_LOOP_STATE] = ex.LOOP_RUNNING
+
+
 def run_realtime(loop, stop, clock=now_ns, sleep=sleep_until):
     """Run ``loop`` on absolute deadlines of the steady clock until ``stop()`` is true.
 
@@ -318,11 +328,8 @@ def run_realtime(loop, stop, clock=now_ns, sleep=sleep_until):
     exchange = loop.exchange
     header = exchange.header
     period_ns = loop.period_ns
-    header[ex.H_ORIGIN_NS] = time.time_ns()
+    _announce(loop, time.time_ns())
     origin = now_ns()
-    header[ex.H_PERIOD_NS] = period_ns
-    loop.write_status()
-    header[ex.H_LOOP_STATE] = ex.LOOP_RUNNING
     status_every = loop.settings.status_every
     counts = loop.counts
     record_slices = ex.RECORD_SLICES
@@ -382,10 +389,7 @@ def run_lockstep(loop, stop):
     exchange = loop.exchange
     header = exchange.header
     period_ns = loop.period_ns
-    header[ex.H_ORIGIN_NS] = 0
-    header[ex.H_PERIOD_NS] = period_ns
-    loop.write_status()
-    header[ex.H_LOOP_STATE] = ex.LOOP_RUNNING
+    _announce(loop, 0)
     settings = loop.settings
     status_every = settings.status_every
     record_slices = ex.RECORD_SLICES

@@ -172,7 +172,6 @@ class LoopHost:
         self._services()
         self.exchange = ex.Exchange()
         self.exchange.header[ex.H_BRIDGE_PID] = os.getpid()
-        self.exchange.header[ex.H_LOCKSTEP] = int(self.lockstep)
         self.pending_references = {}
         self.request_lock = threading.Lock()
         self.process = None
@@ -218,7 +217,6 @@ class LoopHost:
                                                        interface.LATCHED_QOS)
         self.diagnostics_publisher = host.create_publisher(DiagnosticArray,
                                                            interface.DIAGNOSTICS, 10)
-        subscriber = self.feedback if self.with_feedback else self.control
         subscribe = self.rejections.subscribe
         subscribe(PoseStamped, interface.REFERENCE_POSE, self._part(0, _pose_and_quaternion),
                   interface.CONTROL_QOS)
@@ -226,7 +224,6 @@ class LoopHost:
             1, conversions.twist_vector), interface.CONTROL_QOS)
         subscribe(AccelStamped, interface.REFERENCE_ACCEL, self._part(
             2, conversions.accel_vector), interface.CONTROL_QOS)
-        del subscriber
 
     def _part(self, which, convert):
         """A reference subscription: store its part; a stamp with all three goes to the loop."""

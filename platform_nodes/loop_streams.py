@@ -40,7 +40,6 @@ class StreamPublisher:
         self.thread = threading.Thread(target=self._run, name='loop_streams', daemon=True)
         self.seen = 0
         self.lost = 0
-        self.published = 0
         self.clock_ns = -1
         self.clock_wall = 0.0
         self.brake = None
@@ -52,7 +51,6 @@ class StreamPublisher:
         self.next_minute = 0.0
         self.minute_counts = None
         self.minute_start = 0.0
-        self.records_since_diagnostics = 0
 
     def start(self):
         """Start publishing."""
@@ -116,6 +114,10 @@ class StreamPublisher:
             self.host.clock_publisher.publish(Clock(clock=conversions.time_msg(
                 self.clock_ns)))
 
+    def _stamp_of(self, time_s):
+        """The stamp [ns] of an instant of the hardware's time [s]."""
+        return int(self.exchange.header[ex.H_ORIGIN_NS]) + int(round(time_s * 1e9))
+
     def _stamp(self, period_index):
         header = self.exchange.header
         return int(header[ex.H_ORIGIN_NS]) + int(period_index) * int(header[ex.H_PERIOD_NS])
@@ -132,7 +134,6 @@ class StreamPublisher:
         if self.last_period is not None and index > self.last_period:
             windows['interval'].add((index - self.last_period) * host.period)
         self.last_period = index
-        self.records_since_diagnostics += 1
         age = float(record[s['reference_age']][0])
         sample = float(record[s['reference_stamp']][0])
         if np.isfinite(age) and sample != self.reference_sample:
@@ -142,14 +143,13 @@ class StreamPublisher:
         self.reference_sample = sample
         frame = interface.BASE_FRAME
         fresh = bool(record[s['imu_fresh']][0])
+        imu_stamp = self._stamp_of(float(record[s['imu_time']][0])) if fresh else None
         # Before the first reference sample the loop holds the start pose: nothing to record.
         referenced = not np.isnan(record[s['reference_age']][0])
         if settings['record_streams'] and referenced:
             host.reference_publisher.publish(conversions.accel_msg(
                 stamp, frame, record[s['feedback_reference']]))
             if fresh and host.with_feedback:
-                imu_stamp = int(self.exchange.header[ex.H_ORIGIN_NS]) + int(round(
-                    float(record[s['imu_time']][0]) * 1e9))
                 host.measured_publisher.publish(conversions.accel_msg(
                     imu_stamp, frame, record[s['measured']]))
         brake = bool(record[s['brake']][0])
@@ -162,8 +162,6 @@ class StreamPublisher:
         host.joint_publisher.publish(conversions.joint_state_msg(
             stamp, names, record[s['angles']], record[s['velocities']]))
         if fresh:
-            imu_stamp = int(self.exchange.header[ex.H_ORIGIN_NS]) + int(round(
-                float(record[s['imu_time']][0]) * 1e9))
             host.imu_publisher.publish(conversions.imu_msg(
                 imu_stamp, interface.IMU_FRAME, record[s['imu_force']], record[s['imu_rate']]))
         host.torque_command_publisher.publish(conversions.joint_state_msg(
@@ -183,7 +181,6 @@ class StreamPublisher:
             host.true_state_publisher.publish(conversions.odometry_msg(
                 stamp, frame, interface.ENDPLATE_FRAME, record[s['true_position']],
                 record[s['true_rotation']].reshape(3, 3), record[s['true_twist']]))
-        self.published += 1
 
     def diagnostics(self):
         """The statuses of the loop host and its three nodes from the status block."""

@@ -335,10 +335,7 @@ class MotorDrive(StoppingDrive):
         ok : bool
         message : str
         """
-        now = _finite_time(now)
-        if now is None:
-            # Still stop: the request must not be lost on a bad clock.
-            now = self._joint_time if self._joint_time is not None else 0.0
+        now = self._stop_time(now)
         self.counters['emergency_stops'] += 1
         if self._state is DriveState.ENABLED or (
                 self._state is DriveState.STOPPING and not self._stop['engaging']):
@@ -349,6 +346,13 @@ class MotorDrive(StoppingDrive):
                 self._state = DriveState.FAULT
             self._reason = f'emergency stop ({reason}) while {self._state.value}: braked'
         return True, self._reason
+
+    def _stop_time(self, now):
+        """``now`` for a stop that must not be lost on a bad clock: the last reading's."""
+        now = _finite_time(now)
+        if now is None:
+            now = self._joint_time if self._joint_time is not None else 0.0
+        return now
 
     def hardware_fault(self, now, fault, reason):
         """The hardware's own fault reaction happened (e.g. its command watchdog braked).
@@ -362,9 +366,7 @@ class MotorDrive(StoppingDrive):
         ok : bool
         message : str
         """
-        now = _finite_time(now)
-        if now is None:
-            now = self._joint_time if self._joint_time is not None else 0.0
+        now = self._stop_time(now)
         self.counters['hardware_faults'] += 1
         if self._fault is None or self._state is not DriveState.FAULT:
             self._brake_now(now, f'hardware_{fault}', f'hardware fault: {reason}')

@@ -53,12 +53,11 @@ class SimulatedHardware(HardwareInterface):
         self.fault = ''
         self.last_write = None
         self.last_imu_time = -np.inf
-        self.true_acceleration = np.zeros(6)
 
     def read(self, time):
         simulator = self.simulator
         steps = int(round((time - simulator.time) / self.timestep))
-        for index in range(steps):
+        for _ in range(steps):
             if (not self.fault and self.last_write is not None and not simulator.brake_engaged
                     and simulator.time - self.last_write > self.command_timeout + 1e-12):
                 # The drives' fault reaction: torque off, brakes on.
@@ -66,8 +65,6 @@ class SimulatedHardware(HardwareInterface):
                 simulator.command(np.zeros(6))
                 simulator.set_brake(True)
             simulator.step()
-            if index == 0:
-                self.true_acceleration = simulator.acceleration.copy()
         sample = simulator.imu_sample()
         imu = None
         if sample is not None and sample.time > self.last_imu_time:

@@ -187,6 +187,45 @@ def check_excursion_box(kinematics, bounds, workspace, name):
                               f'excursion corner {np.round(offset, 3).tolist()}')
 
 
+def platform_reference(platform, kinematics, coordinates, rates, accelerations, source):
+    """A cue's pose coordinates and their rates as the platform reference, crank limits checked.
+
+    Parameters
+    ----------
+    platform : parallel_platform.model.PlatformModel
+    kinematics : parallel_platform.kinematics.PlatformKinematics
+    coordinates, rates, accelerations : numpy.ndarray, shape (6,)
+        Offset from home and roll-pitch-yaw angles, their rates and accelerations
+        [m, rad, m/s, rad/s, m/s^2, rad/s^2].
+    source : str
+        What made the cue, for the error message.
+
+    Returns
+    -------
+    reference : parallel_platform.control.DesiredState
+        The pose with the base-frame twist and acceleration of the Euler rates.
+    margin : float
+        Smallest distance of a crank from its limits [rad].
+
+    Raises
+    ------
+    parallel_platform.kinematics.KinematicsError
+        If a crank is at or beyond its limit.
+    """
+    rotation = pin.rpy.rpyToMatrix(*coordinates[3:])
+    omega, omega_dot = euler_rates_to_angular_velocity(coordinates[3:], rates[3:],
+                                                       accelerations[3:])
+    position = platform.home_position + coordinates[:3]
+    angles = kinematics.crank_angles(position, rotation)
+    lower, upper = platform.actuator.angle_limits
+    margin = float(min(np.min(angles - lower), np.min(upper - angles)))
+    if margin <= 0.0:
+        raise KinematicsError(f'{source} pose outside the crank limits (margin '
+                              f'{math.degrees(margin):.2f} deg)')
+    return DesiredState(position, rotation, np.concatenate([rates[:3], omega]),
+                        np.concatenate([accelerations[:3], omega_dot])), margin
+
+
 class ClassicalWashout:
     """Classical washout with tilt coordination, inside the platform's workspace by construction.
 
@@ -396,16 +435,7 @@ class ClassicalWashout:
         return self.step(motion.specific_force, motion.angular_velocity)
 
     def _reference(self, coordinates, rates, accelerations):
-        rotation = pin.rpy.rpyToMatrix(*coordinates[3:])
-        omega, omega_dot = euler_rates_to_angular_velocity(coordinates[3:], rates[3:],
-                                                           accelerations[3:])
-        position = self.platform.home_position + coordinates[:3]
-        angles = self.kinematics.crank_angles(position, rotation)
-        lower, upper = self.platform.actuator.angle_limits
-        margin = float(min(np.min(angles - lower), np.min(upper - angles)))
-        if margin <= 0.0:
-            raise KinematicsError(f'washout pose outside the crank limits (margin '
-                                  f'{math.degrees(margin):.2f} deg)')
+        reference, margin = platform_reference(self.platform, self.kinematics, coordinates,
+                                               rates, accelerations, 'washout')
         self.smallest_crank_margin = min(self.smallest_crank_margin, margin)
-        return DesiredState(position, rotation, np.concatenate([rates[:3], omega]),
-                            np.concatenate([accelerations[:3], omega_dot]))
+        return reference

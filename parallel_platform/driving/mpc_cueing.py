@@ -9,7 +9,7 @@ import pinocchio as pin
 from parallel_platform.config import ConfigError
 from parallel_platform.control import DesiredState
 from parallel_platform.driving.cueing import (check_excursion_box, ClassicalWashout,
-                                              euler_rates_to_angular_velocity)
+                                              platform_reference)
 from parallel_platform.driving.mpc_channels import (admissible_acceleration, Channel,
                                                     Coordinate, Perception)
 from parallel_platform.driving.vestibular import CANAL, OTOLITH
@@ -381,19 +381,10 @@ class MpcCueing:
         coordinates[3:5] += parts.coordinates[3:5]
         rates[3:5] += parts.rates[3:5]
         accelerations[3:5] += parts.accelerations[3:5]
-        rotation = pin.rpy.rpyToMatrix(*coordinates[3:])
-        omega, omega_dot = euler_rates_to_angular_velocity(coordinates[3:], rates[3:],
-                                                           accelerations[3:])
-        position = self.platform.home_position + coordinates[:3]
-        angles = self.kinematics.crank_angles(position, rotation)
-        lower, upper = self.platform.actuator.angle_limits
-        margin = float(min(np.min(angles - lower), np.min(upper - angles)))
-        if margin <= 0.0:
-            raise KinematicsError(f'MPC cueing pose outside the crank limits (margin '
-                                  f'{math.degrees(margin):.2f} deg)')
+        reference, margin = platform_reference(self.platform, self.kinematics, coordinates,
+                                               rates, accelerations, 'MPC cueing')
         self.smallest_crank_margin = min(self.smallest_crank_margin, margin)
-        return DesiredState(position, rotation, np.concatenate([rates[:3], omega]),
-                            np.concatenate([accelerations[:3], omega_dot]))
+        return reference
 
     @property
     def tilt_rates(self):
